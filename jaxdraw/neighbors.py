@@ -10,7 +10,7 @@ since they were built (then two disks approaching each other have closed at
 most one skin), or a disk and a wall together have moved more than one skin.
 
 Lists are flat pair lists ("COO"): arrays ``i [P]`` and ``j [P]`` with each
-disk pair once (i < j), sorted by i. A pair's force is computed once and
+disk pair once (i < j), in no particular order. A pair's force is computed once and
 added to i and subtracted from j, so the two sides are exactly equal and
 opposite. On CPUs this does a quarter of the work of a padded per-disk
 neighbour table.
@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -38,6 +39,10 @@ import numpy as np
 CELL_OVERFLOW = 1
 PARTICLE_OVERFLOW = 2
 WALL_OVERFLOW = 4
+
+# Neighbour cells (dx, dy) a disk searches besides its own: the other four are
+# searched from their side.
+HALF_STENCIL = ((1, 0), (-1, 1), (0, 1), (1, 1))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -121,20 +126,21 @@ def particle_pairs(position, radius, alive, grid: Grid, skin: float, capacity: i
     px, _ = grid.padded_shape
     cell = cell_index(position, grid)
     members, cell_overflow, fullest = cell_members(cell, alive, grid, return_count=True)
-    offsets = jnp.asarray([dx + px * dy for dy in (-1, 0, 1) for dx in (-1, 0, 1)], dtype=cell.dtype)
-    candidates = members[cell[:, None] + offsets[None, :]].reshape(n, -1)
+    # Half stencil: a disk looks in its own cell (partners of higher id only)
+    # and in four of its eight neighbour cells; each pair of neighbouring
+    # cells is then searched from one side only, so every pair is met once.
+    own = members[cell]
+    forward = jnp.asarray([dx + px * dy for dx, dy in HALF_STENCIL], dtype=cell.dtype)
+    others = members[cell[:, None] + forward[None, :]].reshape(n, -1)
+    owner = jnp.arange(n, dtype=jnp.int32)[:, None]
+    candidates = jnp.concatenate([jnp.where(own > owner, own, n), others], axis=1)
     safe = jnp.minimum(candidates, n - 1)
     delta = position[safe] - position[:, None, :]
     cutoff = radius[:, None] + radius[safe] + skin
-    owner = jnp.arange(n, dtype=jnp.int32)[:, None]
-    mask = (
-        (candidates < n)
-        & (candidates > owner)
-        & alive[:, None]
-        & (jnp.sum(delta * delta, axis=-1) < cutoff * cutoff)
-    )
+    mask = (candidates < n) & alive[:, None] & (jnp.sum(delta * delta, axis=-1) < cutoff * cutoff)
     owners = jnp.broadcast_to(owner, mask.shape)
-    (i, j), overflow, found = compact_flat(mask.reshape(-1), capacity, owners.reshape(-1), candidates.reshape(-1),
+    low, high = jnp.minimum(owners, candidates), jnp.maximum(owners, candidates)
+    (i, j), overflow, found = compact_flat(mask.reshape(-1), capacity, low.reshape(-1), high.reshape(-1),
                                            empty=(n, n), return_count=True)
     flags = (jnp.where(cell_overflow, CELL_OVERFLOW, 0) | jnp.where(overflow, PARTICLE_OVERFLOW, 0)).astype(jnp.int32)
     if return_counts:
@@ -167,18 +173,22 @@ def wall_pairs(position, radius, alive, wall_start, wall_end, skip_start, skin: 
     return i, k, flags
 
 
-def pair_keys(i, j, n_j: int):
-    """One integer per pair, ordered by (i, j)."""
-    return i.astype(jnp.int64) * (n_j + 1) + j.astype(jnp.int64)
+def pair_keys(i, j, n_j: int, n_i=None):
+    """One integer per pair, ordered by (i, j); int32 when n_i (the largest
+    i, empty entries included) says every key fits, else int64."""
+    small = n_i is not None and (n_i + 1) * (n_j + 1) < 2**31
+    dtype = jnp.int32 if small else jnp.int64
+    return i.astype(dtype) * (n_j + 1) + j.astype(dtype)
 
 
-def carry_history(old_i, old_j, new_i, new_j, n_j: int, *values):
+def carry_history(old_i, old_j, new_i, new_j, n_j: int, *values, n_i=None):
     """Move per-contact history from an old pair list to a new one, matched by
-    (i, j). A pair present in both keeps its values; a new pair starts at 0."""
-    old_keys = pair_keys(old_i, old_j, n_j)
-    order = jnp.argsort(old_keys)
-    sorted_keys = old_keys[order]
-    new_keys = pair_keys(new_i, new_j, n_j)
+    (i, j). A pair present in both keeps its values; a new pair starts at 0.
+    n_i: the largest disk id in the lists (N, the empty marker), which lets
+    the keys be int32 (the sort of the old keys is most of the cost)."""
+    old_keys = pair_keys(old_i, old_j, n_j, n_i)
+    sorted_keys, order = jax.lax.sort_key_val(old_keys, jnp.arange(old_keys.shape[0], dtype=jnp.int32))
+    new_keys = pair_keys(new_i, new_j, n_j, n_i)
     at = jnp.clip(jnp.searchsorted(sorted_keys, new_keys), 0, old_keys.shape[0] - 1)
     found = (sorted_keys[at] == new_keys) & (new_j < n_j)
     source = order[at]

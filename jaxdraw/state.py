@@ -25,7 +25,7 @@ from jaxdraw.materials import MaterialParams
 class ContactList:
     """A Verlet pair list with per-contact history, arrays of size [P].
 
-    i: disk ids (N where empty), sorted; j: partner ids (disks: N where
+    i: disk ids (N where empty); j: partner ids (disks: N where
     empty, i < j; walls: wall ids, W where empty); shear: shear force F_s on
     i [N]; rolling: rolling moment M_r on i [N m].
     """

@@ -88,7 +88,8 @@ def pairs_of(i, j, n, empty, disks):
     used = j != empty
     assert np.all(used[: used.sum()]), "kept entries come first"
     assert np.all(i[~used] == n) and np.all((i[used] >= 0) & (i[used] < n)) and np.all((j >= 0) & (j <= empty))
-    assert np.all(np.diff(i[used]) >= 0), "sorted by i"
+    if not disks:
+        assert np.all(np.diff(i[used]) >= 0), "wall pairs sorted by disk"
     keys = list(zip(i[used].tolist(), j[used].tolist()))
     assert len(set(keys)) == len(keys), "duplicate entries"
     if disks:
