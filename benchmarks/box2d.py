@@ -26,7 +26,6 @@ between the two codes.
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import json
 import math
 import os
@@ -44,6 +43,10 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 LAMMPS_INPUT = HERE / "box2d.in"
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+import machine as host  # noqa: E402  (benchmarks/machine.py)
 
 # --------------------------------------------------------------------------
 # The scene (SI units).  Every number here mirrors a line of box2d.in.
@@ -327,32 +330,14 @@ def run_lammps(steps: int, out: Path, lmp: str, timeout: float | None) -> dict:
 # Report
 # --------------------------------------------------------------------------
 def machine_info() -> dict:
-    cpu = None
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.lower().startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:
-        usable = os.cpu_count()
-    info = {
-        "date": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
+    return {
+        "date": host.now(),
         "machine": platform.machine(),  # = uname -m
-        "cpu_model": cpu or platform.processor() or "unknown",
-        "cores": usable,
+        "cpu_model": host.cpu_model() or platform.processor() or "unknown",
+        "cores": host.usable_cores(),
         "python": platform.python_version(),
+        "jax": host.jax_version(),  # the version only; jax is not imported here
     }
-    try:  # the version only; importing jax here would cost start-up time for nothing
-        from importlib.metadata import version
-
-        info["jax"] = version("jax")
-    except Exception:  # noqa: BLE001 - jax missing is reported, not fatal
-        info["jax"] = None
-    return info
 
 
 def _fmt(x, spec: str) -> str:

@@ -37,14 +37,15 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import os
 import platform
 import sys
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(HERE))  # benchmarks/machine.py
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -55,6 +56,8 @@ from jaxdraw import simulate  # noqa: E402
 from jaxdraw.materials import Material  # noqa: E402
 from jaxdraw.packing import random_disks  # noqa: E402
 from jaxdraw.scene import make_scene  # noqa: E402
+
+import machine as host  # noqa: E402  (benchmarks/machine.py)
 
 HORIZONS = (10, 30, 100, 200, 300, 500, 700, 1000, 2000, 3000, 5000, 10000)
 STEPS = (1e-2, 1e-4, 1e-6, 1e-8)
@@ -225,16 +228,9 @@ def informative_horizons(res):
 
 
 def machine():
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    return (f"{cpu}, {os.cpu_count()} cores (shared with other jobs; load average {load:.1f} at the end), "
+    cpu = host.cpu_model() or platform.processor() or platform.machine()
+    load = host.load_average()[0]
+    return (f"{cpu}, {host.cpu_count()} cores (shared with other jobs; load average {load:.1f} at the end), "
             f"Python {platform.python_version()}, jax {jax.__version__}, {platform.system()} {platform.release()}")
 
 

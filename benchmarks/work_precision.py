@@ -23,9 +23,9 @@ Two parts, each a table (markdown) and a plot (PNG) of error against wall time:
    the errors.
 
    The knobs: dt safety (``DrawSetup.dt_safety``), precision
-   (``DrawSetup.precision``), the neighbour-list skin (``Scene.skin``: not a
-   ``DrawSetup`` field, so it is set on the built scene, with a cell capacity
-   recomputed for the larger cell), and the settling criterion
+   (``DrawSetup.precision``), the neighbour-list skin (``DrawSetup.skin``, in
+   m: a run's skin in mean radii times the mean radius of the setup's scene;
+   the cell capacity follows it), and the settling criterion
    (``DrawSetup.settle_ratio``, which bounds the time of stages 1 and 3).
 
 2. **The calibrations**: error of the fitted parameters (max over parameters of
@@ -78,48 +78,25 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+for _path in (REPO, HERE):  # jaxdraw of this checkout; benchmarks/machine.py
+    if str(_path) not in sys.path:
+        sys.path.insert(0, str(_path))
 
 import jaxdraw  # noqa: E402,F401  (x64 on)
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
+
+import machine as host  # noqa: E402  (benchmarks/machine.py)
 
 # --------------------------------------------------------------------------
 # Machine
 
 
 def machine() -> dict:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.lower().startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:
-        cores = os.cpu_count()
-    try:
-        load = os.getloadavg()
-    except OSError:
-        load = (math.nan,) * 3
-    source = os.environ.get("WORK_PRECISION_SOURCE")
-    if not source:
-        try:
-            import subprocess
-            head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"], capture_output=True,
-                                  text=True, check=True).stdout.strip()
-            dirty = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--untracked-files=no"],
-                                   capture_output=True, text=True, check=True).stdout.strip()
-            source = head + (" + uncommitted changes" if dirty else "")
-        except (OSError, subprocess.CalledProcessError):
-            source = "unknown"
-    return dict(date=_dt.datetime.now().astimezone().isoformat(timespec="seconds"), source=source,
-                machine=platform.machine(), cpu=cpu, cores=cores, python=platform.python_version(),
-                jax=jax.__version__, load_average_start=list(load))
+    source = os.environ.get("WORK_PRECISION_SOURCE") or host.git_source(REPO)
+    return dict(date=host.now(), source=source, machine=platform.machine(), cpu=host.cpu_model() or "unknown",
+                cores=host.usable_cores(), python=platform.python_version(), jax=jax.__version__,
+                load_average_start=list(host.load_average()))
 
 
 # --------------------------------------------------------------------------
@@ -144,33 +121,33 @@ DRAW_RUNS = {
 FLOOR_PAIR = ("f64-dt0.8", "f64-dt0.8-perturbed")
 
 
-@contextlib.contextmanager
-def scene_changes(skin_radii, perturbation: float, seed: int = 12345):
-    """Patch jaxdraw.draw's build_scene so that the built scene gets a skin of
-    ``skin_radii`` mean radii (with a cell capacity for the larger cell) and
-    its disk centres a random perturbation of ``perturbation`` m. DrawSetup has
-    no skin field; this is the one place the benchmark reaches past it."""
-    from jaxdraw import draw as drawlib
+def skin_metres(setup, skin_radii):
+    """``skin_radii`` mean radii of the setup's scene in m (None: None, the engine's default of 0.5)."""
+    if skin_radii is None:
+        return None
     from jaxdraw import paper
 
+    return float(skin_radii) * float(np.mean(paper.build_scene(setup).scene.radius))
+
+
+@contextlib.contextmanager
+def perturbed_centres(perturbation: float, seed: int = 12345):
+    """Patch jaxdraw.draw's build_scene so that the built scene's disk centres
+    get a random perturbation of ``perturbation`` m. DrawSetup has no such
+    field; this is the one place the benchmark reaches past it."""
+    from jaxdraw import draw as drawlib
+
+    if not perturbation:
+        yield
+        return
     original = drawlib.build_scene
 
     def patched(setup):
         layout = original(setup)
         scene = layout.scene
-        changes = {}
-        if skin_radii is not None:
-            skin = float(skin_radii) * float(np.mean(scene.radius))
-            r, rb = setup.ore_radius, setup.barrier_radius
-            side = 2 * max(r, rb) + skin
-            changes.update(skin=skin, cell_capacity=max(paper._cell_capacity(r, rb),
-                                                        int(math.ceil((side / (2 * r) + 1) ** 2)) + 2))
-        if perturbation:
-            rng = np.random.default_rng(seed)
-            changes["position"] = scene.position + rng.normal(0.0, perturbation, scene.position.shape)
-        if changes:
-            layout = dataclasses.replace(layout, scene=scene.replace(**changes))
-        return layout
+        rng = np.random.default_rng(seed)
+        position = scene.position + rng.normal(0.0, perturbation, scene.position.shape)
+        return dataclasses.replace(layout, scene=scene.replace(position=position))
 
     drawlib.build_scene = patched
     try:
@@ -185,10 +162,11 @@ def run_draw(name: str, max_draws: int) -> dict:
 
     changes, skin, perturbation, label = DRAW_RUNS[name]
     setup = paper.quick_setup(max_draws=max_draws, min_draw_mass=0.0, **changes)
+    setup = setup.replace(skin=skin_metres(setup, skin))
     load0 = os.getloadavg()[0]
     c0 = time.process_time()
     t0 = time.perf_counter()
-    with scene_changes(skin, perturbation):
+    with perturbed_centres(perturbation):
         run = drawlib.DrawRun(setup)
     run.prepare()
     t_prep = time.perf_counter() - t0
@@ -669,7 +647,7 @@ def main(argv=None) -> int:
         plot_calibration(results["calibration"], out / "work_precision_calibration.png")
 
     if measuring or "load_average_end" not in results["machine"]:
-        results["machine"]["load_average_end"] = list(os.getloadavg())
+        results["machine"]["load_average_end"] = list(host.load_average())
     json_path.write_text(json.dumps(results, indent=1))
     m = results["machine"]
     header = (f"Measured {m['date']} on {m['machine']}, {m['cpu']}, {m['cores']} cores, Python {m['python']}, "

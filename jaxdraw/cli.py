@@ -25,17 +25,40 @@ import numpy as np
 
 
 def _write_atomically(out: Path, write):
+    """Make the folder ``out`` with what ``write(folder)`` puts in ``folder``,
+    whole or not at all.
+
+    ``write`` fills a new folder made as ``os.makedirs(out)`` would make it
+    (mode 0o777 less the umask) inside a private working folder beside
+    ``out``; then a previous ``out`` is moved aside into the working folder,
+    the new folder moved in, and the previous one deleted with the working
+    folder. If ``write`` or a move fails, ``out`` is left as it was (a
+    previous one moved back) and the error propagates.
+    """
     out = out.resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))  # unique, private (0o700)
+    new, old = work / "new", work / "old"
+    keep = False
     try:
-        write(tmp)
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        new.mkdir()  # not mkdtemp's 0o700: the umask's mode, as os.makedirs would give
+        write(new)
+        had_old = os.path.lexists(out)
+        if had_old:
+            os.replace(out, old)
+        try:
+            os.replace(new, out)
+        except BaseException:
+            if had_old:
+                try:
+                    os.replace(old, out)
+                except BaseException:
+                    keep = True  # never delete the only copy of the previous output
+                    print(f"error: could not move the previous {out} back; it is in {old}", file=sys.stderr)
+            raise
+    finally:
+        if not keep:
+            shutil.rmtree(work, ignore_errors=True)
 
 
 def _json_default(o):

@@ -27,6 +27,32 @@ For a hexagonal packing of equal disks with k_n = k_s = k the stiffest mode
 (all disks turning the same way) has omega^2 = 24 k / m, stable below
 0.41 sqrt(m/k); the estimate gives 0.29 sqrt(m/k), and a safety factor (0.8 by
 default, as in PFC) is applied on top.
+
+Compensated sums (float32 runs). A float32 coordinate near x is stored to
+ulp(x) / 2, so x + v dt == x whenever |v| dt < ulp(x) / 2: a slow creep (a
+stiff chain's sag, a pile settling) is rounded away every step, and the clock
+t += dt loses ulp(t) / 2 per step. Positions and time are therefore summed
+with Kahan's compensation (W. Kahan, "Further remarks on reducing truncation
+errors", Comm. ACM 8(1), 40, 1965): beside each sum s a correction c holds
+what the last addition rounded off,
+
+    y = a - c,   s' = s + y,   c' = (s' - s) - y,
+
+so the rounding of one step is added back in the next and the sum is exact
+to O(ulp) however many steps are taken. float64 runs do not need it and do
+not trace it.
+
+Displacement limit (optional). Disks generated with deep overlaps start with
+contact forces far beyond those of any settled state, and the first steps
+can shoot disks through walls. As LAMMPS's ``fix nve/limit`` does for such
+starts, a scene may cap each disk's translation per step at a fraction f of
+its radius,
+
+    v <- v * min(1, f R / (|v| dt)),
+
+which only acts on motions that are already unphysical for the contact law
+(at the automatic step, 0.1 R per step closes a contact by 0.4 R over its
+duration).
 """
 
 from __future__ import annotations
@@ -71,3 +97,20 @@ def critical_time_step(mass, inertia, radius, kn, ks, rolling, bond_translationa
         dt_t = np.where(k_t > 0, np.sqrt(mass / k_t), np.inf)
         dt_r = np.where(k_r > 0, np.sqrt(inertia / k_r), np.inf)
     return float(np.min(np.minimum(dt_t, dt_r)))
+
+
+def compensated_add(total, correction, increment):
+    """Kahan's compensated sum (module docstring): (new total, new correction)."""
+    y = increment - correction
+    new_total = total + y
+    return new_total, (new_total - total) - y
+
+
+def limit_displacement(velocity, radius, dt, fraction):
+    """Scale each disk's velocity [N, 2] so that |v| dt <= fraction * R.
+    Returns (velocity, limited [N] bool)."""
+    reach = fraction * radius
+    speed2 = jnp.sum(velocity * velocity, axis=-1)
+    limited = speed2 * dt * dt > reach * reach
+    scale = jnp.where(limited, reach / (dt * jnp.sqrt(jnp.where(limited, speed2, 1))), 1)
+    return velocity * scale[:, None], limited

@@ -149,11 +149,14 @@ def particle_pairs(position, radius, alive, grid: Grid, skin: float, capacity: i
 
 
 def wall_pairs(position, radius, alive, wall_start, wall_end, skip_start, skin: float, capacity: int,
-               return_count: bool = False):
+               return_count: bool = False, keep=None):
     """Verlet pairs of disks and walls: (i [capacity], wall [capacity], overflow bits).
 
     Validity at a skipped start vertex is not decided here: it can change as
     the disk moves within the skin, so the step decides it on every contact.
+    keep: optional [N, W] bool, pairs listed whatever their distance (a
+    contact held from its face after the centre crossed the wall's line,
+    see :mod:`jaxdraw.walls`).
     """
     from jaxdraw.walls import closest_point
 
@@ -162,7 +165,8 @@ def wall_pairs(position, radius, alive, wall_start, wall_end, skip_start, skin: 
     point, _ = closest_point(position[:, None, :], wall_start[None], wall_end[None], skip_start[None])
     delta = point - position[:, None, :]
     reach = radius[:, None] + skin
-    mask = alive[:, None] & (jnp.sum(delta * delta, axis=-1) < reach * reach)
+    near = jnp.sum(delta * delta, axis=-1) < reach * reach
+    mask = alive[:, None] & (near if keep is None else near | keep)
     owners = jnp.broadcast_to(jnp.arange(n, dtype=jnp.int32)[:, None], (n, w))
     ids = jnp.broadcast_to(jnp.arange(w, dtype=jnp.int32)[None, :], (n, w))
     (i, k), overflow, found = compact_flat(mask.reshape(-1), capacity, owners.reshape(-1), ids.reshape(-1),

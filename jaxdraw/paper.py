@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Optional
 
 import numpy as np
 
@@ -224,6 +225,11 @@ class DrawSetup:
         animation.
       sink_depth [m]: depth of the sink below the drawpoint.
       dt_safety: factor on the critical time step [-].
+      skin [m]: the neighbour lists' skin (:attr:`jaxdraw.scene.Scene.skin`):
+        pairs closer than R_i + R_j + skin are listed, and the lists are
+        rebuilt once a disk has moved half of it. None: the engine's default,
+        0.5 times the mean radius of the scene's disks. The cells' capacity
+        follows it (a larger skin makes larger cells).
       precision: 'float32' or 'float64'. seed: random generation.
     """
 
@@ -259,6 +265,7 @@ class DrawSetup:
     snapshots_per_draw: int = 2
     sink_depth: float = 0.04
     dt_safety: float = 0.8
+    skin: Optional[float] = None
     precision: str = "float32"
     seed: int = 0
 
@@ -305,6 +312,9 @@ class DrawSetup:
         if not (isinstance(self.snapshots_per_draw, int) and 1 <= self.snapshots_per_draw <= steps):
             raise ValueError("DrawSetup.snapshots_per_draw must be an integer between 1 and "
                              f"draw_interval / chunk_time ({round(steps)}), got {self.snapshots_per_draw!r}")
+        if self.skin is not None and not (isinstance(self.skin, (int, float)) and not isinstance(self.skin, bool)
+                                          and math.isfinite(self.skin) and self.skin > 0):
+            raise ValueError(f"DrawSetup.skin must be None or a positive number [m], got {self.skin!r}")
         if self.precision not in ("float32", "float64"):
             raise ValueError(f"DrawSetup.precision must be 'float32' or 'float64', got {self.precision!r}")
         if len(self.tables) != len(MATERIALS):
@@ -449,11 +459,12 @@ def _wall_rows(outline: ModelOutline, opened: int):
     return tuple(segments), walls_from_polylines(polylines)
 
 
-def _cell_capacity(r: float, rb: float) -> int:
-    """Disks of radius r whose centres fit in a cell of side 2 rb + r/2 (the
-    engine's 2 r_max + skin), with room to spare: (side / 2r + 1)^2 + 2, so
-    that a dense packing never overflows a cell (each overflow recompiles)."""
-    side = 2 * max(r, rb) + 0.5 * r
+def _cell_capacity(r: float, rb: float, skin: Optional[float] = None) -> int:
+    """Disks of radius r whose centres fit in a cell of side 2 max(r, rb) + skin
+    (the engine's 2 r_max + skin; skin None: the engine's default, about r/2),
+    with room to spare: (side / 2r + 1)^2 + 2, so that a dense packing never
+    overflows a cell (each overflow recompiles)."""
+    side = 2 * max(r, rb) + (0.5 * r if skin is None else skin)
     return int(math.ceil((side / (2 * r) + 1) ** 2)) + 2
 
 
@@ -520,7 +531,8 @@ def build_scene(s: DrawSetup) -> Layout:
         domain=domain,
         capacity=capacity,
         output_interval=s.chunk_time,
-        cell_capacity=_cell_capacity(r, rb),
+        skin=s.skin,
+        cell_capacity=_cell_capacity(r, rb, s.skin),
     )
     return Layout(setup=s, scene=scene, walls=walls, drawpoint=opened, drawpoint_x=float(cx), sink=sink,
                   barrier_slots=np.arange(nb), ore_slots=np.arange(nb, n0), capacity=capacity)

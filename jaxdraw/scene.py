@@ -80,6 +80,9 @@ class Scene:
     neighbor_capacity: Optional[int] = None
     wall_capacity: Optional[int] = None
     cell_capacity: Optional[int] = None
+    # translation cap per step in radii: "auto" (on for deep initial
+    # overlaps, see jaxdraw.simulate), 0 (off) or a positive fraction
+    max_displacement: object = "auto"
 
     @property
     def n_particles(self) -> int:

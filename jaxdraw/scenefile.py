@@ -148,6 +148,11 @@ def scene_from_dict(data: dict) -> Scene:
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
         raise SceneError("simulation.seed", f"must be a non-negative integer, got {seed!r}")
     tolerance = _number(sim.get("overlap_tolerance", 0.01), "simulation.overlap_tolerance", nonnegative=True)
+    max_displacement = sim.get("max_displacement", "auto")
+    if isinstance(max_displacement, str) and max_displacement != "auto":
+        raise SceneError("simulation.max_displacement", f'must be "auto", 0 or a positive fraction of the radius, got {max_displacement!r}')
+    if max_displacement != "auto":
+        max_displacement = _number(max_displacement, "simulation.max_displacement", nonnegative=True)
     optional_ints = {}
     for key in ("capacity", "neighbor_capacity", "wall_capacity", "cell_capacity"):
         if key in sim:
@@ -270,6 +275,7 @@ def scene_from_dict(data: dict) -> Scene:
         seed=seed,
         domain=domain,
         skin=skin,
+        max_displacement=max_displacement,
         **optional_ints,
     )
 

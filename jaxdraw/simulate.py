@@ -30,13 +30,13 @@ import numpy as np
 
 from jaxdraw import neighbors as nb
 from jaxdraw.contact import ContactPhysics, linear_contact, safe_sqrt
-from jaxdraw.integrate import critical_time_step, leapfrog, local_damping
+from jaxdraw.integrate import compensated_add, critical_time_step, leapfrog, limit_displacement, local_damping
 from jaxdraw.materials import MaterialParams, in_series, pair_table
 from jaxdraw.particles import disk_inertia, disk_mass
 from jaxdraw.scene import Scene, SceneError
 from jaxdraw.sinks import in_regions
 from jaxdraw.state import ContactList, Params, State
-from jaxdraw.walls import Walls, closest_point, wall_positions
+from jaxdraw.walls import Walls, wall_gap, wall_positions
 
 DTYPES = {"float32": jnp.float32, "float64": jnp.float64}
 
@@ -66,6 +66,10 @@ class Model:
     sinks: tuple
     bond_pairs: Optional[tuple]  # (i [B], j [B]) numpy int arrays
     domain: tuple
+    # Kahan-compensated positions and clock (float32 runs; jaxdraw.integrate).
+    compensated: bool = False
+    # Translation per step capped at this fraction of each radius (None: no cap).
+    displacement_limit: Optional[float] = None
 
     def replace(self, **changes) -> "Model":
         return dataclasses.replace(self, **changes)
@@ -197,14 +201,16 @@ def wall_interactions(model: Model, table, state: State, mass, remove_at):
     k = jnp.minimum(c.j, n_walls - 1)
     a, b = wall_positions(walls, state.time)
     pos = state.position[i]
-    point, valid = closest_point(pos, a[k], b[k], walls.skip_start[k])
-    active = (c.j < n_walls) & valid & (state.time < remove_at)[k]  # alive disks only, as above
-    d, nx, ny = _unit(point[:, 0] - pos[:, 0], point[:, 1] - pos[:, 1])
+    listed = c.j < n_walls
+    side = c.side if c.side is not None else jnp.zeros_like(c.shear)
+    d, normal, valid, side = wall_gap(pos, a[k], b[k], walls.skip_start[k], side)
+    active = listed & valid & (state.time < remove_at)[k]  # alive disks only, as above
+    nx, ny = normal[:, 0], normal[:, 1]
     wi, ri = state.angular_velocity[i], state.radius[i]
     overlap = jnp.where(active, ri - d, 0)
     dvx = walls.velocity[k, 0] - state.velocity[i, 0]
     dvy = walls.velocity[k, 1] - state.velocity[i, 1]
-    arm = d
+    arm = d  # the contact point is at d n from the centre (d < 0 past the face)
     v_n = dvx * nx + dvy * ny
     v_t = (dvy * nx - dvx * ny) - wi * arm
     mat_i = model.uniform_material if model.uniform_material is not None else state.material[i]
@@ -224,7 +230,7 @@ def wall_interactions(model: Model, table, state: State, mass, remove_at):
     )
     torque = arm * fs + mr if model.physics.rolling else arm * fs
     force, torque = _scatter_pairs(n_slots, c.i, None, -fn * nx - fs * ny, -fn * ny + fs * nx, torque)
-    return force, torque, ContactList(c.i, c.j, shear, rolling)
+    return force, torque, ContactList(c.i, c.j, shear, rolling, jnp.where(listed, side, 0))
 
 
 def bond_interactions(model: Model, params: Params, state: State):
@@ -251,12 +257,23 @@ def rebuild_lists(model: Model, state: State) -> State:
     changes = dict(contacts=ContactList(i, j, shear, rolling))
     if model.walls is not None:
         a, b = wall_positions(model.walls, state.time)
-        wi, wk, wflags, wall_found = nb.wall_pairs(
-            x, state.radius, state.alive, a, b, model.walls.skip_start, model.skin, model.wall_capacity, return_count=True)
         wold = state.wall_contacts
-        wshear, wrolling = nb.carry_history(wold.i, wold.j, wi, wk, model.walls.count, wold.shear, wold.rolling,
-                                              n_i=model.n)
-        changes["wall_contacts"] = ContactList(wi, wk, wshear, wrolling)
+        old_side = wold.side if wold.side is not None else jnp.zeros_like(wold.shear)
+        # A contact whose disk is within reach of its own face stays listed
+        # even when the centre is past the wall's line (farther than R + skin
+        # from the segment on the other side).
+        n_walls = model.walls.count
+        oi, ok = jnp.minimum(wold.i, model.n - 1), jnp.minimum(wold.j, n_walls - 1)
+        gap, _, _, _ = wall_gap(x[oi], a[ok], b[ok], model.walls.skip_start[ok], old_side)
+        held = (wold.j < n_walls) & (old_side != 0) & (gap < 0)
+        keep = jnp.zeros((model.n + 1, n_walls + 1), bool).at[wold.i, wold.j].max(held)[:model.n, :n_walls]
+        wi, wk, wflags, wall_found = nb.wall_pairs(
+            x, state.radius, state.alive, a, b, model.walls.skip_start, model.skin, model.wall_capacity,
+            return_count=True, keep=keep)
+        wshear, wrolling, wside = nb.carry_history(wold.i, wold.j, wi, wk, model.walls.count, wold.shear,
+                                                   wold.rolling, old_side, n_i=model.n)
+        # A new pair's side is 0: its first step takes the face the disk is on.
+        changes["wall_contacts"] = ContactList(wi, wk, wshear, wrolling, wside)
         flags = flags | wflags
     return state.replace(
         reference_position=state.position,
@@ -315,7 +332,20 @@ def make_step(model: Model, rebuild: bool = True) -> Callable[[Params, State], S
         position, velocity, angular = leapfrog(
             state.position, state.velocity, state.angular_velocity, force, torque, mass, inertia, model.dt, free
         )
-        new_time = state.time + model.dt
+        if model.displacement_limit is not None:
+            with jax.named_scope("displacement_limit"):
+                capped, limited = limit_displacement(velocity, state.radius, model.dt, model.displacement_limit)
+                limited = limited & free  # prescribed velocities are left alone
+                velocity = jnp.where(limited[:, None], capped, velocity)
+                position = state.position + model.dt * velocity
+                changes["limited"] = state.limited + jnp.sum(limited, dtype=jnp.int32)
+        if model.compensated:
+            with jax.named_scope("compensated_sums"):
+                position, changes["position_error"] = compensated_add(
+                    state.position, state.position_error, model.dt * velocity)
+                new_time, changes["time_error"] = compensated_add(state.time, state.time_error, model.dt)
+        else:
+            new_time = state.time + model.dt
         alive, removed_time = state.alive, state.removed_time
         if model.sinks:
             with jax.named_scope("sinks"):
@@ -370,8 +400,8 @@ def elastic_energy(model: Model, params: Params, state: State):
         w = state.wall_contacts
         i, k = jnp.minimum(w.i, model.n - 1), jnp.minimum(w.j, model.walls.count - 1)
         a, b = wall_positions(model.walls, state.time)
-        point, valid = closest_point(x[i], a[k], b[k], model.walls.skip_start[k])
-        dw, _, _ = _unit(point[:, 0] - x[i, 0], point[:, 1] - x[i, 1])
+        side = w.side if w.side is not None else jnp.zeros_like(w.shear)
+        dw, _, valid, _ = wall_gap(x[i], a[k], b[k], model.walls.skip_start[k], side)
         on = (w.j < model.walls.count) & valid & alive[i] & (state.time < params.wall_remove_at)[k]
         overlap = jnp.where(on, jnp.maximum(r[i] - dw, 0), 0)
         kn = table.kn[state.material[i] * model.n_materials + model.walls.material[k]]
@@ -472,12 +502,13 @@ def make_advance(model: Model, steps_per_frame: int, frames_per_chunk: int):
 # ---------------------------------------------------------------------------- build
 
 
-def _contact_list(n, capacity, empty, dtype):
+def _contact_list(n, capacity, empty, dtype, side=False):
     return ContactList(
         jnp.full((capacity,), n, jnp.int32),
         jnp.full((capacity,), empty, jnp.int32),
         jnp.zeros((capacity,), dtype),
         jnp.zeros((capacity,), dtype),
+        jnp.zeros((capacity,), dtype) if side else None,
     )
 
 
@@ -543,6 +574,10 @@ def build(scene: Scene, *, materials_for_fill=()) -> Simulation:
         raise SceneError("simulation.dt", f"the critical time step estimate is {dt_crit:g} s; check the materials' kn, ks and density and the radii")
     if scene.dt == "auto":
         dt = scene.dt_safety * dt_crit
+        if scene.dt_safety > 1:
+            warnings.warn(
+                f"dt_safety = {scene.dt_safety:g} puts dt above the critical estimate {dt_crit:.3e} s; "
+                "the run may become unstable", stacklevel=2)
         if scene.output_interval >= dt and math.isfinite(dt):
             # A whole number of steps per output interval, so frames fall on it
             # (an interval shorter than the step records every step instead).
@@ -587,6 +622,7 @@ def build(scene: Scene, *, materials_for_fill=()) -> Simulation:
         )
     kw = scene.wall_capacity or kw_start
     particle_mats = set(np.unique(scene.material).tolist()) | set(materials_for_fill)
+    limit = _displacement_limit(scene, skin)
     model = Model(
         n=n,
         dt=dt,
@@ -605,6 +641,8 @@ def build(scene: Scene, *, materials_for_fill=()) -> Simulation:
         sinks=tuple(tuple(float(v) for v in s) for s in scene.sinks),
         bond_pairs=(scene.bonds.i.astype(np.int32), scene.bonds.j.astype(np.int32)) if scene.bonds is not None and scene.bonds.count else None,
         domain=domain,
+        compensated=dtype == jnp.float32,
+        displacement_limit=limit,
     )
     params = Params(
         materials=MaterialParams.from_materials(mats, dtype),
@@ -615,6 +653,58 @@ def build(scene: Scene, *, materials_for_fill=()) -> Simulation:
     )
     state = initial_state(scene, model)
     return Simulation(model=model, params=params, state=state, dt_critical=dt_crit)
+
+
+# With max_displacement = "auto", initial overlaps deeper than this fraction
+# of the smaller radius turn on a cap of AUTO_DISPLACEMENT_LIMIT radii per step.
+AUTO_OVERLAP_THRESHOLD = 0.1
+AUTO_DISPLACEMENT_LIMIT = 0.1
+
+
+def deepest_overlap(scene: Scene) -> float:
+    """The deepest initial overlap (disk-disk and disk-wall) as a fraction of
+    the smaller radius involved (host side, scipy)."""
+    from scipy.spatial import cKDTree
+
+    x = np.asarray(scene.position, float)
+    r = np.asarray(scene.radius, float)
+    deepest = 0.0
+    if len(x) > 1:
+        pairs = cKDTree(x).query_pairs(2 * r.max(), output_type="ndarray")
+        if len(pairs):
+            i, j = pairs[:, 0], pairs[:, 1]
+            depth = (r[i] + r[j] - np.linalg.norm(x[j] - x[i], axis=1)) / np.minimum(r[i], r[j])
+            deepest = max(deepest, float(depth.max()))
+    if scene.n_walls and len(x):
+        a, b = np.asarray(scene.wall_start, float), np.asarray(scene.wall_end, float)
+        ab = b - a
+        length2 = np.maximum(np.sum(ab * ab, axis=1), 1e-300)
+        for k in range(0, len(x), 4096):  # bounded memory for many disks and walls
+            p = x[k:k + 4096]
+            t = np.clip(np.einsum("nwk,wk->nw", p[:, None] - a[None], ab) / length2, 0, 1)
+            gap = np.linalg.norm(a[None] + t[..., None] * ab[None] - p[:, None], axis=-1)
+            deepest = max(deepest, float(np.max((r[k:k + 4096, None] - gap) / r[k:k + 4096, None])))
+    return deepest
+
+
+def _displacement_limit(scene: Scene, skin: float) -> Optional[float]:
+    """The model's displacement limit from ``scene.max_displacement``."""
+    value = scene.max_displacement
+    if value == "auto":
+        depth = deepest_overlap(scene)
+        if depth <= AUTO_OVERLAP_THRESHOLD:
+            return None
+        warnings.warn(
+            f"the initial state has overlaps up to {depth:.2f} of a radius: each disk's translation is "
+            f"capped at {AUTO_DISPLACEMENT_LIMIT:g} of its radius per step while the run lasts "
+            "(simulation.max_displacement; 0 turns the cap off)", stacklevel=3)
+        value = AUTO_DISPLACEMENT_LIMIT
+    value = float(value)
+    if value == 0:
+        return None
+    if not value > 0 or not math.isfinite(value):
+        raise SceneError("simulation.max_displacement", f"must be \"auto\", 0 or a positive fraction of the radius, got {value!r}")
+    return value
 
 
 def _bond_params(scene: Scene, dtype):
@@ -664,7 +754,8 @@ def initial_state(scene: Scene, model: Model) -> State:
         time=jnp.zeros((), dtype),
         step=jnp.zeros((), jnp.int32),
         contacts=_contact_list(n, model.neighbor_capacity, n, dtype),
-        wall_contacts=_contact_list(n, model.wall_capacity, model.walls.count, dtype) if model.walls is not None else None,
+        wall_contacts=(_contact_list(n, model.wall_capacity, model.walls.count, dtype, side=True)
+                       if model.walls is not None else None),
         bonds=bonds,
         reference_position=position,
         reference_time=jnp.zeros((), dtype),
@@ -672,6 +763,9 @@ def initial_state(scene: Scene, model: Model) -> State:
         overflow=jnp.zeros((), jnp.int32),
         rebuilds=jnp.zeros((), jnp.int32),
         needed=jnp.zeros((3,), jnp.int32),
+        position_error=jnp.zeros_like(position) if model.compensated else None,
+        time_error=jnp.zeros((), dtype) if model.compensated else None,
+        limited=jnp.zeros((), jnp.int32) if model.displacement_limit is not None else None,
     )
 
 
@@ -700,7 +794,8 @@ def grow(model: Model, state: State) -> tuple[Model, State]:
         if extra <= 0:
             return cl
         pad = lambda a, v: jnp.concatenate([a, jnp.full((extra,), v, a.dtype)])
-        return ContactList(pad(cl.i, model.n), pad(cl.j, empty), pad(cl.shear, 0), pad(cl.rolling, 0))
+        return ContactList(pad(cl.i, model.n), pad(cl.j, empty), pad(cl.shear, 0), pad(cl.rolling, 0),
+                           None if cl.side is None else pad(cl.side, 0))
 
     new_state = state.replace(
         contacts=widen(state.contacts, new_model.neighbor_capacity, model.n),
@@ -763,7 +858,8 @@ def _forget(cl: ContactList, ids, empty, partners_are_disks):
     gone = jnp.isin(cl.i, ids)
     if partners_are_disks:
         gone = gone | jnp.isin(cl.j, ids)
-    return ContactList(cl.i, jnp.where(gone, empty, cl.j), jnp.where(gone, 0, cl.shear), jnp.where(gone, 0, cl.rolling))
+    return ContactList(cl.i, jnp.where(gone, empty, cl.j), jnp.where(gone, 0, cl.shear), jnp.where(gone, 0, cl.rolling),
+                       None if cl.side is None else jnp.where(gone, 0, cl.side))
 
 
 def remove(model: Model, state: State, ids) -> State:
@@ -803,6 +899,7 @@ def spawn(model: Model, state: State, ids, position, radius, material) -> State:
         alive=state.alive.at[ids].set(True),
         removed_time=state.removed_time.at[ids].set(jnp.nan),
         rebuild=jnp.ones((), bool),
+        position_error=None if state.position_error is None else state.position_error.at[ids].set(0),
     )
 
 
@@ -964,6 +1061,9 @@ def run(scene: Scene, *, progress: Optional[bool] = None, chunk_steps: int = 200
         "wall_capacity": model.wall_capacity,
         "cell_capacity": model.grid.cell_capacity,
         "removed": int(np.sum(np.isfinite(np.asarray(state.removed_time)))),
+        "compensated_sums": model.compensated,
+        "displacement_limit": model.displacement_limit,
+        "limited_disk_steps": int(state.limited) if state.limited is not None else 0,
         "physics": dataclasses.asdict(model.physics) | {
             "walls": model.walls is not None,
             "sinks": bool(model.sinks),

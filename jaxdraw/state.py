@@ -27,13 +27,16 @@ class ContactList:
 
     i: disk ids (N where empty); j: partner ids (disks: N where
     empty, i < j; walls: wall ids, W where empty); shear: shear force F_s on
-    i [N]; rolling: rolling moment M_r on i [N m].
+    i [N]; rolling: rolling moment M_r on i [N m]; side: see below.
     """
 
     i: jax.Array
     j: jax.Array
     shear: jax.Array
     rolling: jax.Array
+    # wall lists: the face of the wall each contact was made on (+1, -1; 0
+    # where empty or new), see jaxdraw.walls; None for disk pairs.
+    side: Optional[jax.Array] = None
 
 
 @jax.tree_util.register_dataclass
@@ -60,6 +63,12 @@ class State:
     overflow: jax.Array  # [] int32 bits, see jaxdraw.neighbors
     rebuilds: jax.Array  # [] int32, number of list rebuilds
     needed: jax.Array  # [3] int32: most room a rebuild needed (cell, disk pairs, wall pairs)
+    # Kahan corrections of position [N, 2] and time [] (float32 runs, see
+    # jaxdraw.integrate; None where the model does not compensate).
+    position_error: Optional[jax.Array] = None
+    time_error: Optional[jax.Array] = None
+    # [] int32 disk-steps the displacement limit acted on (None without one).
+    limited: Optional[jax.Array] = None
 
     def replace(self, **changes) -> "State":
         return dataclasses.replace(self, **changes)

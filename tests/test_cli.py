@@ -9,6 +9,8 @@ import contextlib
 import io
 import json
 import math
+import os
+import stat
 import textwrap
 from pathlib import Path
 
@@ -16,7 +18,7 @@ import numpy as np
 import pytest
 
 from jaxdraw import simulate
-from jaxdraw.cli import main
+from jaxdraw.cli import _write_atomically, main
 from jaxdraw.scenefile import load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -332,6 +334,73 @@ def test_failed_run_leaves_a_previous_dir_intact(tmp_path, capsys):
     assert "critical" in err
     assert_previous_intact(out)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["escape.toml", "out"]
+
+
+# ------------------------------------------------------------------ the atomic write
+
+
+@contextlib.contextmanager
+def umask(mask):
+    previous = os.umask(mask)
+    try:
+        yield
+    finally:
+        os.umask(previous)
+
+
+def write_new(folder):
+    (folder / "summary.json").write_text('{"steps": 2}')
+    (folder / "sub").mkdir()
+
+
+@pytest.mark.parametrize("mask", [0o022, 0o027, 0o002])
+@pytest.mark.parametrize("existing", [False, True])
+def test_written_folder_has_the_mode_os_makedirs_gives(tmp_path, mask, existing):
+    if existing:
+        previous_dir(tmp_path)
+    with umask(mask):
+        os.makedirs(tmp_path / "reference")
+        _write_atomically(tmp_path / "out", write_new)
+    mode = stat.S_IMODE((tmp_path / "out").stat().st_mode)
+    assert mode == stat.S_IMODE((tmp_path / "reference").stat().st_mode) == 0o777 & ~mask
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["sub", "summary.json"]
+    assert (tmp_path / "out" / "summary.json").read_text() == '{"steps": 2}'
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "reference"]  # nothing left beside it
+
+
+def test_failing_write_leaves_a_previous_dir_intact(tmp_path):
+    out = previous_dir(tmp_path)
+
+    def fail(folder):
+        (folder / "summary.json").write_text("half")
+        raise RuntimeError("write failed")
+
+    with pytest.raises(RuntimeError, match="write failed"):
+        _write_atomically(out, fail)
+    assert_previous_intact(out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_failing_move_in_leaves_a_previous_dir_intact(tmp_path, monkeypatch):
+    """The new folder cannot be moved into place (after the previous one may
+    have been moved out of it): the previous one is back, nothing else left."""
+    out = previous_dir(tmp_path)
+    real_replace = os.replace
+    attempts = []
+
+    def replace(src, dst):
+        if Path(dst) == out and (Path(src) / "sub").is_dir():  # the new folder going in
+            attempts.append(src)
+            raise OSError("rename refused")
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(os, "replace", replace)
+    with pytest.raises(OSError, match="rename refused"):
+        _write_atomically(out, write_new)
+    monkeypatch.undo()
+    assert attempts  # the move in was tried, and failed
+    assert_previous_intact(out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
 
 
 # ------------------------------------------------------------------ the shipped example

@@ -153,3 +153,44 @@ def test_time_step_above_the_stable_one_stops_with_a_clear_error():
     with pytest.warns(UserWarning, match="above the critical estimate"):
         with pytest.raises(simulate.SimulationError, match="energy grew"):
             simulate.run(scene.replace(dt=dt), progress=False)
+
+
+def test_compensated_clock_keeps_float32_time():
+    """10^6 additions of dt in float32: the plain sum loses ulp(t) / 2 per step
+    (4e-4 of t here), the compensated one stays within an ulp of the product."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxdraw.integrate import compensated_add
+
+    dt = np.float32(4.3e-5)
+    n = 1_000_000
+
+    @jax.jit
+    def sums():
+        def body(_, c):
+            plain, total, err = c
+            total, err = compensated_add(total, err, dt)
+            return plain + dt, total, err
+        zero = jnp.zeros((), jnp.float32)
+        return jax.lax.fori_loop(0, n, body, (zero, zero, zero))
+
+    plain, total, _ = (float(v) for v in sums())
+    exact = n * float(dt)
+    assert abs(plain - exact) / exact > 1e-4  # 4e-4 with this dt
+    assert abs(total - exact) <= float(np.spacing(np.float32(exact)))
+
+
+def test_displacement_limit_caps_fast_disks_only():
+    import jax.numpy as jnp
+
+    from jaxdraw.integrate import limit_displacement
+
+    v = jnp.asarray([[30.0, 40.0], [0.1, 0.0], [0.0, 0.0]])
+    r = jnp.asarray([0.01, 0.01, 0.01])
+    dt, f = 1e-4, 0.1
+    capped, limited = limit_displacement(v, r, dt, f)
+    assert limited.tolist() == [True, False, False]
+    np.testing.assert_allclose(np.linalg.norm(capped[0]) * dt, f * 0.01, rtol=1e-12)
+    np.testing.assert_allclose(capped[0] / np.linalg.norm(capped[0]), [0.6, 0.8], rtol=1e-12)  # direction kept
+    np.testing.assert_array_equal(capped[1:], v[1:])

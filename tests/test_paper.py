@@ -140,12 +140,38 @@ def test_quick_scene_keeps_the_paper_s_disks_opening_and_materials():
     assert len(lay.ore_slots) < len(paper.build_scene(p).ore_slots) / 5
 
 
+@pytest.mark.filterwarnings("ignore:the initial state has overlaps")  # stage 1 starts overlapped, by design
+def test_setup_skin_reaches_the_scene_and_the_engine():
+    q = paper.quick_setup()
+    assert q.skin is None
+    default = paper.build_scene(q).scene
+    assert default.skin is None  # the engine's default: 0.5 mean radius
+    assert simulate.build(default).model.skin == pytest.approx(0.5 * np.mean(default.radius))
+
+    r, rb = q.ore_radius, q.barrier_radius
+    wide = paper.build_scene(q.replace(skin=1.5 * r)).scene
+    assert wide.skin == 1.5 * r
+    # The cell (2 r_max + skin) is larger, and so is its capacity: paper's rule for that side.
+    assert wide.cell_capacity == paper._cell_capacity(r, rb, 1.5 * r) > default.cell_capacity
+    assert wide.cell_capacity == math.ceil(((2 * rb + 1.5 * r) / (2 * r) + 1) ** 2) + 2
+    model = simulate.build(wide).model
+    assert model.skin == pytest.approx(1.5 * r)
+    assert model.grid.cell_size >= 2 * rb + 1.5 * r
+    assert model.grid.cell_capacity == wide.cell_capacity
+    # Nothing else of the scene depends on the skin.
+    np.testing.assert_array_equal(wide.position, default.position)
+    np.testing.assert_array_equal(wide.radius, default.radius)
+
+
 @pytest.mark.parametrize("changes, message", [
     (dict(chunk_time=0.03), "divide"),
     (dict(generation_top=1.2), "trim height"),
     (dict(local_damping=1.0), "local_damping"),
     (dict(outline=ModelOutline(n_drawpoints=6, width=1.5)), "odd"),
     (dict(max_draws=0), "max_draws"),
+    (dict(skin=0.0), "skin"),
+    (dict(skin=-0.001), "skin"),
+    (dict(skin=math.nan), "skin"),
 ])
 def test_setup_rejects_inconsistent_values(changes, message):
     with pytest.raises(ValueError, match=message):

@@ -75,6 +75,13 @@ def test_simulation_defaults(tmp_path):
     assert scene.seed == 0
 
 
+def test_max_displacement_is_read(tmp_path):
+    assert load(tmp_path, scene_text()).max_displacement == "auto"
+    for value in (0, 0.25):
+        scene = load(tmp_path, scene_text(sim=f"[simulation]\nduration = 0.01\nmax_displacement = {value}\n"))
+        assert scene.max_displacement == value
+
+
 def test_simulation_values_are_read(tmp_path):
     sim = """
     [simulation]
@@ -369,6 +376,10 @@ BAD = {
     "bad dt": (scene_text(sim='[simulation]\nduration = 0.01\ndt = "fast"\n'), "simulation.dt"),
     "inf dt": (scene_text(sim="[simulation]\nduration = 0.01\ndt = inf\n"), "simulation.dt"),
     "bad precision": (scene_text(sim='[simulation]\nduration = 0.01\nprecision = "float16"\n'), "simulation.precision"),
+    "bad max_displacement": (scene_text(sim='[simulation]\nduration = 0.01\nmax_displacement = "some"\n'),
+                             "simulation.max_displacement"),
+    "negative max_displacement": (scene_text(sim='[simulation]\nduration = 0.01\nmax_displacement = -0.1\n'),
+                                  "simulation.max_displacement"),
     "inf gravity": (scene_text(sim="[simulation]\nduration = 0.01\ngravity = [0.0, -inf]\n"), "simulation.gravity"),
     "nan thickness": (scene_text(sim="[simulation]\nduration = 0.01\nthickness = nan\n"), "simulation.thickness"),
     "no materials": (scene_text(materials=""), "materials"),

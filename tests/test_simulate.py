@@ -127,3 +127,47 @@ def test_host_loop_steps_equal_the_differentiable_rollout():
     assert int(fast.rebuilds) == int(slow.rebuilds) > 3
     for a, b in zip(jax.tree_util.tree_leaves(fast), jax.tree_util.tree_leaves(slow)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+# ---------------------------------------------------- compensated sums, displacement cap
+
+EXTRA_SCOPES = ("compensated_sums", "displacement_limit")
+
+
+def extra_scopes(scene):
+    sim = simulate.build(scene)
+    text = jax.jit(simulate.make_step(sim.model)).lower(sim.params, sim.state).as_text(debug_info=True)
+    return {s for s in EXTRA_SCOPES if s in text}
+
+
+def deep_pair():
+    """Two disks overlapping by 0.8 of a radius."""
+    return {"position": [[0.0, 0.0], [0.012, 0.0]], "radius": 0.01, "material": "ore"}
+
+
+def test_only_float32_steps_carry_kahan_corrections():
+    assert extra_scopes(scene_of([ore()], two_disks(), precision="float32")) == {"compensated_sums"}
+    assert extra_scopes(scene_of([ore()], two_disks(), precision="float64")) == set()
+
+
+def test_deep_initial_overlaps_turn_on_the_displacement_cap_with_a_warning():
+    with pytest.warns(UserWarning, match="overlaps up to 0.80 of a radius"):
+        assert extra_scopes(scene_of([ore()], deep_pair())) == {"displacement_limit"}
+    assert simulate.deepest_overlap(scene_of([ore()], deep_pair())) == pytest.approx(0.8)
+    # Off when asked, and never for a scene without deep overlaps.
+    assert extra_scopes(scene_of([ore()], deep_pair(), max_displacement=0)) == set()
+    assert extra_scopes(scene_of([ore()], two_disks())) == set()
+
+
+def test_displacement_cap_bounds_each_step_and_is_counted():
+    scene = scene_of([ore()], deep_pair(), max_displacement=0.05, duration=2e-3, output_interval=1e-3)
+    result = simulate.run(scene, progress=False)
+    moved = np.linalg.norm(np.diff(result.position, axis=0), axis=-1)
+    steps_per_frame = round(1e-3 / result.summary["dt"])
+    assert np.all(moved <= 0.05 * 0.01 * steps_per_frame * (1 + 1e-9))
+    assert result.summary["displacement_limit"] == 0.05
+    assert result.summary["limited_disk_steps"] > 0
+    free = simulate.run(scene_of([ore()], deep_pair(), max_displacement=0, duration=2e-3, output_interval=1e-3),
+                        progress=False)
+    assert free.summary["limited_disk_steps"] == 0
+    assert np.max(np.linalg.norm(np.diff(free.position, axis=0), axis=-1)) > np.max(moved)

@@ -204,15 +204,12 @@ def test_stiff_bonds_on_a_wall_and_hanging(modulus, precision):
         assert np.max(sag) > 0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "float32 absorbs the step: at E = 1e10 dt = 4e-7 s and a disk starting from rest under "
-    "gravity moves v dt ~ 1e-12 m per step, far below half an ulp of its coordinate "
-    "(ulp(0.01) = 9e-10 m), so x + v dt == x and the chain never sags; the bonds, which "
-    "integrate velocities, still take the load. Any speed below ulp(x) / (2 dt) (1 mm/s here, "
-    "0.15 m/s at x ~ 1 m) is frozen out of float32 positions."))
 def test_float32_resolves_a_stiff_chain_sag():
     """The sag of the stiffest hanging chain (~5e-9 m, five float32 ulps at its
-    height) in float32 against float64."""
+    height) in float32 against float64. At E = 1e10 a disk moves v dt ~ 1e-12 m
+    per step, far below half an ulp of its coordinate: plain float32 sums
+    x + v dt == x and the chain never sags; the engine's compensated position
+    sums (jaxdraw.integrate) keep what each step rounds off."""
     _, r64 = stiff_run(1e10, "float64")
     _, r32 = stiff_run(1e10, "float32")
     sag64, sag32 = np.max(hanging_sag(r64)), np.max(hanging_sag(r32))
@@ -321,16 +318,16 @@ def test_extreme_friction_and_rolling_resistance(slopes, case):
 # ------------------------------------------------------------------ deep initial overlaps
 
 
-@pytest.mark.xfail(strict=True, raises=(simulate.SimulationError, AssertionError), reason=(
-    "Disks generated with allow_overlap start with overlaps up to 1.6 R and up to 10 contacts "
-    "each; a cluster stores k delta^2 / 2 ~ 2.5 kJ, which the first steps release as ~45 m/s "
-    "(local damping acts only once a disk moves). A wall contact can absorb k_w R^2 / 2 ~ 0.3 kJ "
-    "before the centre crosses it, and at 45 m/s a disk moves 0.2 R per step, so disks are shot "
-    "through the walls. The time step is not the cause: dt_safety = 0.2 fails alike."))
-def test_generation_with_deep_overlaps_in_a_closed_box():
-    """PFC-style generation: 100 disks placed independently (overlapping) in a
-    closed box, cycled under gravity with local damping 0.7. They must push
-    apart without blowing up or leaving the box."""
+@pytest.mark.parametrize("max_displacement", ["auto", 0])
+def test_generation_with_deep_overlaps_in_a_closed_box(max_displacement):
+    """PFC-style generation: 100 disks placed independently (overlapping up to
+    1.6 R) in a closed box, cycled under gravity with local damping 0.7. They
+    must push apart without blowing up or leaving the box. The overlaps store
+    ~2.5 kJ per cluster, far more than a wall contact holds before a centre
+    crosses the wall's line (k_w R^2 / 2 ~ 0.3 kJ): a wall that measured the
+    gap on either face would push such a disk out through the far face. Wall
+    contacts remember their face, so it holds with or without the
+    displacement cap that "auto" turns on for these overlaps."""
     r, width = 0.008, 0.2
     pos, rad = random_disks(np.random.default_rng(0), 100, r, r, (0.0, 0.0, width, width), allow_overlap=True)
     scene = scene_of(
@@ -340,7 +337,13 @@ def test_generation_with_deep_overlaps_in_a_closed_box():
         domain=(-0.5, -0.5, width + 0.5, width + 0.5),
     )
     assert initial_elastic_energy(scene) > 0
-    result = run(scene)
+    scene = scene.replace(max_displacement=max_displacement)
+    if max_displacement == "auto":
+        with pytest.warns(UserWarning, match="capped at 0.1 of its radius"):
+            result = run(scene)
+        assert result.summary["limited_disk_steps"] > 0
+    else:
+        result = run(scene)
     assert_stable(result, scene)
     assert_inside(result, np.arange(100), (0.0, 0.0, width, width))
 
@@ -482,7 +485,7 @@ def test_million_steps_float32_against_float64():
     for precision in ("float64", "float32"):
         scene, length, squeeze, dt, final, x, v0, v1 = long_run(precision)
         assert int(final.step) == STEPS_OUT * STEPS_IN
-        if precision == "float64":  # summed in float64: N eps / 2 ~ 1e-10 (float32: the xfail below)
+        if precision == "float64":  # summed in float64: N eps / 2 ~ 1e-10 (float32: the test below)
             assert float(final.time) == pytest.approx(STEPS_OUT * STEPS_IN * dt, rel=1e-9)
         assert np.all(np.isfinite(x)) and np.all(np.isfinite(v0))
         r = scene.radius[0]
@@ -502,11 +505,9 @@ def test_million_steps_float32_against_float64():
     assert np.max(np.abs(x32 - x64)) < 0.2 * amplitude
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "The clock is summed, time += dt, in the run's precision: in float32 each sum near t = 43 s "
-    "is rounded to ulp(43) = 3.8e-6 s against dt = 4.3e-5 s, and after 1e6 steps the state's "
-    "time is 0.5 % short of 1e6 dt. Moving walls, removal times and sinks read this clock."))
 def test_float32_clock_keeps_time_over_a_million_steps():
+    """Summed plainly, time += dt loses ulp(t) / 2 per step in float32 (0.5 %
+    over these 1e6 steps); the clock is a compensated sum."""
     *_, dt, final, _, _, _ = long_run("float32")
     assert float(final.time) == pytest.approx(STEPS_OUT * STEPS_IN * dt, rel=1e-5)
 

@@ -140,3 +140,44 @@ def test_moving_wall_pushes_disk(precision):
     gap = obs["position"][:, 0, 1] - 0.5 * t
     assert np.all(np.abs(gap[t > 0.05] - r) < 1e-3)
     assert obs["velocity"][-1, 0, 1] == pytest.approx(0.5, abs=0.05)
+
+
+def test_disk_pressed_past_the_face_is_pushed_back(precision):
+    """A load of three times k R presses a disk into a floor: its centre ends
+    2 R below the floor's line (equilibrium overlap m g / k = 3 R), held from
+    the face it came from, not pushed out through the far face."""
+    r = 0.01
+    m_ore, m_wall = ore(), wall()
+    mass = m_ore.density * math.pi * r**2
+    k = m_ore.kn * m_wall.kn / (m_ore.kn + m_wall.kn)
+    g = 3 * k * r / mass
+    scene = scene_of(
+        [m_ore, m_wall],
+        {"position": [[0.0, r]], "radius": r, "material": "ore"},
+        [{"points": [[-1.0, 0.0], [1.0, 0.0]], "material": "wall"}],
+        precision=precision, gravity=(0.0, -g), local_damping=0.7,
+    )
+    sim, _, obs = trajectory(scene, 3000, fields=("position",))
+    y = obs["position"][:, 0, 1]
+    assert np.min(y) < -r  # the centre went past the line...
+    assert y[-1] == pytest.approx(r - mass * g / k, rel=tol(precision, 1e-4, 1e-6))  # ...and is held there
+    assert np.min(y) > -4 * r
+
+
+def test_disk_goes_round_the_end_of_a_free_standing_wall(precision):
+    """A disk dropped just right of a vertical wall's top end slides off the
+    end point and falls along the right face: the face a contact remembers
+    follows the disk over the end point."""
+    r = 0.01
+    scene = scene_of(
+        [ore(friction=0.0), wall(friction=0.0)],
+        {"position": [[0.3 * r, 0.1 + 1.05 * r]], "radius": r, "material": "ore"},
+        [{"points": [[0.0, 0.0], [0.0, 0.1]], "material": "wall"}],
+        precision=precision, gravity=(0.0, -G),
+    )
+    sim, _, obs = trajectory(scene, int(0.15 / 4e-5), fields=("position", "velocity"))
+    x, y = obs["position"][:, 0, 0], obs["position"][:, 0, 1]
+    assert y[-1] < 0.1 - 2 * r  # it fell past the end...
+    assert np.all(x > 0)  # ...on the right
+    assert x[-1] >= r * (1 - 1e-3)  # not pressed into the face
+    assert np.max(np.abs(obs["velocity"][:, 0, 0])) < 2.0  # and not shot sideways
