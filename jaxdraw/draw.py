@@ -677,7 +677,7 @@ class DrawRun:
             setattr(run, k, v)
         run.stage_seconds["build"] = run.stage_seconds.get("build", 0.0) + seconds["build"]
         run.runner = _runner(data["model"], run.base_params, run.chunk_steps)
-        run.state = jax.tree_util.tree_map(jnp.asarray, data["state"])
+        run.state = simulate.complete_state(data["model"], jax.tree_util.tree_map(jnp.asarray, data["state"]))
         if data["opened"]:
             run.draw_params = run._draw_params()
         return run

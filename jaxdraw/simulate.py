@@ -769,6 +769,22 @@ def initial_state(scene: Scene, model: Model) -> State:
     )
 
 
+def complete_state(model: Model, state: State) -> State:
+    """A state saved by an earlier version, with the optional fields this
+    model's step carries filled in (their starting values), so that its
+    pytree structure is the one the step returns."""
+    changes = {}
+    wc = state.wall_contacts
+    if model.walls is not None and wc is not None and getattr(wc, "side", None) is None:
+        changes["wall_contacts"] = ContactList(wc.i, wc.j, wc.shear, wc.rolling, jnp.zeros_like(wc.shear))
+    if model.compensated and getattr(state, "position_error", None) is None:
+        changes["position_error"] = jnp.zeros_like(state.position)
+        changes["time_error"] = jnp.zeros_like(state.time)
+    if model.displacement_limit is not None and getattr(state, "limited", None) is None:
+        changes["limited"] = jnp.zeros((), jnp.int32)
+    return state.replace(**changes) if changes else state
+
+
 def grow(model: Model, state: State) -> tuple[Model, State]:
     """Enlarge every buffer whose overflow bit is set; the lists are rebuilt
     before the next step, with their history carried over."""

@@ -171,3 +171,22 @@ def test_displacement_cap_bounds_each_step_and_is_counted():
                         progress=False)
     assert free.summary["limited_disk_steps"] == 0
     assert np.max(np.linalg.norm(np.diff(free.position, axis=0), axis=-1)) > np.max(moved)
+
+
+def test_a_state_saved_without_the_newer_fields_is_completed():
+    """Checkpoints written before wall faces and compensated sums existed load
+    with those fields None; complete_state gives them their starting values and
+    the step's structure, so a resumed run compiles and steps."""
+    scene = scene_of([ore(), wall()], {"position": [[0.0, 0.0101]], "radius": 0.01, "material": "ore"},
+                     [{"points": [[-1.0, 0.0], [1.0, 0.0]], "material": "wall"}], precision="float32",
+                     gravity=(0.0, -9.81))
+    sim = simulate.build(scene)
+    wc = sim.state.wall_contacts
+    old = sim.state.replace(wall_contacts=type(wc)(wc.i, wc.j, wc.shear, wc.rolling), position_error=None,
+                            time_error=None)
+    done = simulate.complete_state(sim.model, old)
+    assert jax.tree_util.tree_structure(done) == jax.tree_util.tree_structure(sim.state)
+    step = jax.jit(simulate.make_step(sim.model))
+    after = step(sim.params, done)
+    assert jax.tree_util.tree_structure(after) == jax.tree_util.tree_structure(done)
+    assert simulate.complete_state(sim.model, sim.state) is sim.state
