@@ -533,6 +533,11 @@ def build_scene(s: DrawSetup) -> Layout:
         output_interval=s.chunk_time,
         skin=s.skin,
         cell_capacity=_cell_capacity(r, rb, s.skin),
+        # The scene holds the barrier disks where they will go (their slots are
+        # emptied before the first step and refilled at stage 4), so its
+        # initial overlaps are not the run's; the stages grow disks from half
+        # size and never start deep overlaps: no displacement cap.
+        max_displacement=0,
     )
     return Layout(setup=s, scene=scene, walls=walls, drawpoint=opened, drawpoint_x=float(cx), sink=sink,
                   barrier_slots=np.arange(nb), ore_slots=np.arange(nb, n0), capacity=capacity)

@@ -83,13 +83,22 @@ def test_forward_mode_equals_reverse_mode(glancing):
 
 
 @pytest.mark.parametrize("precision", ["float32", "float64"])
-@pytest.mark.parametrize("gap", [0.0, "coincident"])
-def test_gradients_finite_for_touching_and_coincident_disks(precision, gap):
+@pytest.mark.parametrize("gap, cap", [(0.0, "auto"), ("coincident", 0), ("coincident", "auto")])
+def test_gradients_finite_for_touching_and_coincident_disks(precision, gap, cap):
+    """Coincident disks overlap by 2 R: "auto" puts the displacement cap in the
+    step, 0 leaves it out; the gradient is finite either way."""
     r = 0.01
     second = [0.0, 0.0] if gap == "coincident" else [2 * r, 0.0]
     scene = scene_of([ore(rolling_resistance=0.1, normal_damping=0.2)],
-                     {"position": [[0.0, 0.0], second], "radius": r}, precision=precision, dt=1e-5)
-    sim = simulate.build(scene)
+                     {"position": [[0.0, 0.0], second], "radius": r}, precision=precision, dt=1e-5,
+                     max_displacement=cap)
+    if cap == "auto" and gap == "coincident":
+        with pytest.warns(UserWarning, match="capped"):
+            sim = simulate.build(scene)
+        assert sim.model.displacement_limit == 0.1
+    else:
+        sim = simulate.build(scene)
+        assert sim.model.displacement_limit is None
     f = observable_fn(sim, n_steps=20)
     g_params, g_state = jax.jit(jax.grad(f, argnums=(0, 1), allow_int=True))(sim.params, sim.state)
     for leaf in jax.tree_util.tree_leaves((g_params, g_state.position, g_state.velocity)):

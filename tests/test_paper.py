@@ -1,6 +1,7 @@
 """The paper's model: Tables 1-4 as one material table, and the built scenes."""
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -140,13 +141,18 @@ def test_quick_scene_keeps_the_paper_s_disks_opening_and_materials():
     assert len(lay.ore_slots) < len(paper.build_scene(p).ore_slots) / 5
 
 
-@pytest.mark.filterwarnings("ignore:the initial state has overlaps")  # stage 1 starts overlapped, by design
 def test_setup_skin_reaches_the_scene_and_the_engine():
     q = paper.quick_setup()
     assert q.skin is None
     default = paper.build_scene(q).scene
     assert default.skin is None  # the engine's default: 0.5 mean radius
-    assert simulate.build(default).model.skin == pytest.approx(0.5 * np.mean(default.radius))
+    with warnings.catch_warnings():
+        # The scene holds the barrier where it will go, over the ore, but the
+        # draw's stages never start deep overlaps: no cap, and no warning.
+        warnings.simplefilter("error")
+        model = simulate.build(default).model
+    assert model.skin == pytest.approx(0.5 * np.mean(default.radius))
+    assert model.displacement_limit is None
 
     r, rb = q.ore_radius, q.barrier_radius
     wide = paper.build_scene(q.replace(skin=1.5 * r)).scene
