@@ -298,7 +298,7 @@ def test_generate_with_allow_overlap_places_every_disk(tmp_path):
     """The dense request that fails below succeeds when overlaps are allowed."""
     text = scene_text(particles=DENSE + "allow_overlap = true\n")
     scene = load(tmp_path, text)
-    assert scene.n_particles == 100
+    assert scene.n_particles == 18
 
 
 # ------------------------------------------------------------------ [[walls]], [[sinks]]
@@ -355,7 +355,7 @@ def test_unknown_keys_are_ignored(tmp_path):
 DENSE = """
 [[generate]]
 material = "ore"
-count = 100
+count = 18
 radius = 0.01
 region = [0.0, 0.0, 0.1, 0.1]
 """
@@ -428,19 +428,19 @@ BAD = {
         scene_text(particles=PARTICLES.replace("[0.05, 0.1]", "[0.012, 0.1]")),
         "particles",
     ),
-    "generate xmin > xmax": (scene_text(extra=DENSE.replace("count = 100", "count = 1").replace(
+    "generate xmin > xmax": (scene_text(extra=DENSE.replace("count = 18", "count = 1").replace(
         "[0.0, 0.0, 0.1, 0.1]", "[0.5, 0.0, 0.1, 0.1]")), "generate[0].region"),
-    "generate ymin > ymax": (scene_text(extra=DENSE.replace("count = 100", "count = 1").replace(
+    "generate ymin > ymax": (scene_text(extra=DENSE.replace("count = 18", "count = 1").replace(
         "[0.0, 0.0, 0.1, 0.1]", "[0.0, 0.5, 0.1, 0.1]")), "generate[0].region"),
-    "generate inf region": (scene_text(extra=DENSE.replace("count = 100", "count = 1").replace(
+    "generate inf region": (scene_text(extra=DENSE.replace("count = 18", "count = 1").replace(
         "[0.0, 0.0, 0.1, 0.1]", "[0.0, 0.0, inf, 0.1]")), "generate[0].region"),
-    "generate unknown material": (scene_text(extra=DENSE.replace("count = 100", "count = 1").replace(
+    "generate unknown material": (scene_text(extra=DENSE.replace("count = 18", "count = 1").replace(
         '"ore"', '"gold"')), "generate[0].material"),
-    "generate negative radius": (scene_text(extra=DENSE.replace("count = 100", "count = 1").replace(
+    "generate negative radius": (scene_text(extra=DENSE.replace("count = 18", "count = 1").replace(
         "radius = 0.01", "radius = -0.01")), "generate[0].radius"),
-    "generate radius min > max": (scene_text(extra=DENSE.replace("count = 100", "count = 1").replace(
+    "generate radius min > max": (scene_text(extra=DENSE.replace("count = 18", "count = 1").replace(
         "radius = 0.01", "radius = [0.02, 0.01]")), "generate[0].radius"),
-    "generate non-integer count": (scene_text(extra=DENSE.replace("count = 100", "count = 2.5")), "generate[0].count"),
+    "generate non-integer count": (scene_text(extra=DENSE.replace("count = 18", "count = 2.5")), "generate[0].count"),
     "sink xmin > xmax": (scene_text(extra="[[sinks]]\nregion = [1.0, -1.0, -1.0, -0.1]\n"), "sinks[0].region"),
     "sink ymin > ymax": (scene_text(extra="[[sinks]]\nregion = [-1.0, 1.0, 1.0, -0.1]\n"), "sinks[0].region"),
     "wall with one point": (
@@ -462,7 +462,7 @@ def test_the_base_of_the_bad_scenes_is_valid(tmp_path):
     """Each bad scene differs from a valid one in the entry it names."""
     assert load(tmp_path, scene_text()).n_particles == 2
     assert load(tmp_path, scene_text(materials=NO_DENSITY)).n_particles == 2
-    ok = DENSE.replace("count = 100", "count = 1")
+    ok = DENSE.replace("count = 18", "count = 1")
     assert load(tmp_path, scene_text(extra=ok)).n_particles == 3
     ok_wall = '[[walls]]\nmaterial = "wall"\npoints = [[0.0, 0.0], [1.0, 0.0]]\nremove_at = 0.5\n'
     assert load(tmp_path, scene_text(extra=ok_wall)).n_walls == 1
@@ -497,10 +497,11 @@ def test_too_dense_generate_says_how_many_were_placed(tmp_path):
     with pytest.raises(SceneError) as info:
         load(tmp_path, scene_text(particles="", extra=DENSE))
     assert info.value.field == "generate[0].count"
-    m = re.search(r"(\d+) of 100\b", str(info.value))
+    m = re.search(r"(\d+) of 18\b", str(info.value))
     assert m, str(info.value)
-    # random sequential addition jams well below 100 disks of r = 0.01 in 0.1 x 0.1
-    assert 0 < int(m.group(1)) < 100
+    # 18 disks of r = 0.01 would cover 0.88 of the 0.08 x 0.08 their centres may
+    # take: below the densest packing, above what random placement reaches (0.547)
+    assert 0 < int(m.group(1)) < 18
 
 
 def test_missing_file_is_a_scene_error(tmp_path):
@@ -513,3 +514,17 @@ def test_invalid_toml_is_a_scene_error(tmp_path):
     with pytest.raises(SceneError) as info:
         load(tmp_path, "[simulation\nduration = 1\n")
     assert info.value.field == "scene"
+
+
+def test_a_count_beyond_random_packing_fails_before_placing(tmp_path):
+    """Ten million 1 cm disks in a square metre: the scene is refused at once
+    (they would cover 3000 times the area), naming the
+    field, rather than after minutes of placement attempts."""
+    extra = '[[generate]]\nmaterial = "ore"\ncount = 10000000\nradius = 0.01\nregion = [0.0, 0.0, 1.0, 1.0]\n'
+    with pytest.raises(SceneError) as info:
+        load(tmp_path, scene_text(extra=extra))
+    assert info.value.field == "generate[0].count"
+    assert "0.9069" in str(info.value)
+    # Just below the bound it is still attempted (and placed).
+    ok = '[[generate]]\nmaterial = "ore"\ncount = 50\nradius = 0.01\nregion = [0.0, 0.0, 0.3, 0.3]\n'
+    assert load(tmp_path, scene_text(extra=ok)).n_particles == 52
