@@ -213,11 +213,16 @@ def starting_capacities(position, radius, skin, wall_start, wall_end, margin: fl
     if len(pairs):
         i, j = pairs[:, 0], pairs[:, 1]
         count = int(np.sum(np.linalg.norm(position[i] - position[j], axis=1) < radius[i] + radius[j] + skin))
-    walls = 0
+    walls, row = 0, 0
     if len(wall_start):
         a, b = np.asarray(wall_start, float), np.asarray(wall_end, float)
         ab = b - a
         s = np.clip(np.einsum("nwk,wk->nw", position[:, None] - a[None], ab) / np.sum(ab * ab, axis=1), 0, 1)
         gap = np.linalg.norm(a[None] + s[..., None] * ab[None] - position[:, None], axis=-1)
         walls = int(np.sum(gap < radius[:, None] + skin))
-    return int(margin * count) + n // 4 + 16, int(margin * walls) + n // 50 + 16
+        # A settled layer: one row of the smallest disks along one face of
+        # every wall (with skin < R no second row comes within reach), which a
+        # pile resting on the walls reaches later; at most two walls per disk.
+        r_min = float(radius.min()) if n else 1.0
+        row = min(int(np.sum(np.linalg.norm(ab, axis=1) / (2 * r_min) + 1)), 2 * n)
+    return int(margin * count) + n // 4 + 16, max(int(margin * walls) + n // 50 + 16, row + 16)

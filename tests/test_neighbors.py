@@ -585,3 +585,26 @@ def test_step_compiles_once_for_new_values():
     assert int(state.rebuilds) >= 2
     assert len(traces) == 1
     assert step._cache_size() == 1
+
+
+def test_starting_wall_capacity_holds_a_layer_settled_on_the_walls():
+    """Disks that start in mid-air and later lie in a row along a box's floor
+    and up its sides: the wall list sized at the start already holds them."""
+    r, skin = 0.01, 0.005
+    width, height = 1.0, 0.5
+    starts = np.array([[0.0, 0.0], [width, 0.0], [width, height], [0.0, height]])
+    ends = np.roll(starts, -1, axis=0)
+    up_in_the_air = np.stack(np.meshgrid(np.linspace(0.1, 0.9, 20), np.linspace(0.2, 0.3, 5)), -1).reshape(-1, 2)
+    radius = np.full(len(up_in_the_air), r)
+    _, capacity = nb.starting_capacities(up_in_the_air, radius, skin, starts, ends)
+    # A settled layer: the 100 disks side by side on the floor (they fill 2 m of its 1 m, so
+    # the rest climb the walls in rows of touching disks).
+    floor = [[r + 2 * r * k, r] for k in range(int(width / (2 * r)))]
+    left = [[r, 3 * r + 2 * r * k] for k in range(25)]
+    right = [[width - r, 3 * r + 2 * r * k] for k in range(100 - len(floor) - 25)]
+    settled = np.asarray(floor + left + right)
+    assert len(settled) == len(up_in_the_air)
+    *_, found = nb.wall_pairs(jnp.asarray(settled), jnp.asarray(radius), jnp.ones(len(radius), bool),
+                           jnp.asarray(starts), jnp.asarray(ends), jnp.zeros(4, bool), skin=skin,
+                           capacity=10_000, return_count=True)
+    assert 100 < int(found) <= capacity
