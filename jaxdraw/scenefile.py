@@ -21,10 +21,6 @@ from jaxdraw.packing import PackingError, random_disks
 from jaxdraw.scene import BondSpec, Scene, SceneError, walls_from_polylines
 
 
-# The densest packing of equal disks in the plane, pi / (2 sqrt 3) (Thue, 1910).
-HEXAGONAL_PACKING = math.pi / (2 * math.sqrt(3))
-
-
 def load_scene(path) -> Scene:
     """Read and check a scene file."""
     path = Path(path)
@@ -216,15 +212,14 @@ def scene_from_dict(data: dict) -> Scene:
         if not isinstance(allow, bool):
             raise SceneError(f"{f}.allow_overlap", "must be true or false")
         if not allow:
-            # No arrangement of disks of radius >= r_min without overlap covers
-            # more than the hexagonal packing's fraction of the (centre) region:
-            # such a request fails at once, not after minutes of attempts.
-            usable = max(region[2] - region[0] - 2 * r_min, 0.0) * max(region[3] - region[1] - 2 * r_min, 0.0)
-            if count > 1 and count * math.pi * r_min**2 > HEXAGONAL_PACKING * usable:
+            # Disks placed without overlap inside the region cannot cover more
+            # than its area: such a request fails at once, not after minutes
+            # of placement attempts.
+            area = (region[2] - region[0]) * (region[3] - region[1])
+            if count > 1 and count * math.pi * r_min**2 > area:
                 raise SceneError(f"{f}.count", f"{count} disks of radius {r_min:g} m or more would cover "
-                                 f"{count * math.pi * r_min**2 / max(usable, 1e-300):.3g} of the region their "
-                                 f"centres may take, more than any packing without overlap "
-                                 f"({HEXAGONAL_PACKING:.4f}); lower count, or set allow_overlap = true")
+                                 f"{count * math.pi * r_min**2 / area:.3g} times the region's area; "
+                                 "lower count, or set allow_overlap = true")
         try:
             x, rr = random_disks(
                 rng, count, r_min, r_max, region,

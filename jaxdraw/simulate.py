@@ -37,6 +37,7 @@ from jaxdraw.scene import Scene, SceneError
 from jaxdraw.sinks import in_regions
 from jaxdraw.state import ContactList, Params, State
 from jaxdraw.walls import Walls, wall_gap, wall_positions
+from jaxdraw.walls import neighbours as wall_neighbours
 
 DTYPES = {"float32": jnp.float32, "float64": jnp.float64}
 
@@ -203,8 +204,10 @@ def wall_interactions(model: Model, table, state: State, mass, remove_at):
     pos = state.position[i]
     listed = c.j < n_walls
     side = c.side if c.side is not None else jnp.zeros_like(c.shear)
-    d, normal, valid, side = wall_gap(pos, a[k], b[k], walls.skip_start[k], side)
+    shared_end = walls.following[k] < n_walls if walls.following is not None else None
+    d, normal, valid, face, region = wall_gap(pos, a[k], b[k], walls.skip_start[k], side, shared_end)
     active = listed & valid & (state.time < remove_at)[k]  # alive disks only, as above
+    side = _pass_faces(walls, c, k, side, face, region)
     nx, ny = normal[:, 0], normal[:, 1]
     wi, ri = state.angular_velocity[i], state.radius[i]
     overlap = jnp.where(active, ri - d, 0)
@@ -231,6 +234,33 @@ def wall_interactions(model: Model, table, state: State, mass, remove_at):
     torque = arm * fs + mr if model.physics.rolling else arm * fs
     force, torque = _scatter_pairs(n_slots, c.i, None, -fn * nx - fs * ny, -fn * ny + fs * nx, torque)
     return force, torque, ContactList(c.i, c.j, shear, rolling, jnp.where(listed, side, 0))
+
+
+def _pass_faces(walls: Walls, c: ContactList, k, side, face, region):
+    """The face each wall contact stores for the next step (jaxdraw.walls):
+    over the interior, the face used; at a vertex shared with the next or
+    previous segment of the polyline, the face of the disk's contact with
+    that segment if the disk is over its interior, else the face held so far;
+    at a free end point, the side the disk is on. The wall list is sorted by
+    (disk, wall), so a disk's contact with a given segment is found by binary
+    search."""
+    if walls.previous is None:
+        return face
+    n_walls = walls.count
+    keys = c.i * (n_walls + 1) + c.j
+
+    def partner(segment):
+        query = c.i * (n_walls + 1) + segment
+        at = jnp.clip(jnp.searchsorted(keys, query), 0, keys.shape[0] - 1)
+        return at, (keys[at] == query) & (segment < n_walls) & (c.j < n_walls)
+
+    before, has_before = partner(walls.previous[k])
+    after, has_after = partner(walls.following[k])
+    from_before = (region == -1) & has_before & (region[before] == 0) & (face[before] != 0)
+    from_after = (region == 1) & has_after & (region[after] == 0) & (face[after] != 0)
+    shared = ((region == -1) & (walls.previous[k] < n_walls)) | ((region == 1) & (walls.following[k] < n_walls))
+    held = jnp.where(shared & (side != 0), side, face)
+    return jnp.where(from_before, face[before], jnp.where(from_after, face[after], held))
 
 
 def bond_interactions(model: Model, params: Params, state: State):
@@ -264,7 +294,8 @@ def rebuild_lists(model: Model, state: State) -> State:
         # from the segment on the other side).
         n_walls = model.walls.count
         oi, ok = jnp.minimum(wold.i, model.n - 1), jnp.minimum(wold.j, n_walls - 1)
-        gap, _, _, _ = wall_gap(x[oi], a[ok], b[ok], model.walls.skip_start[ok], old_side)
+        shared_end = model.walls.following[ok] < n_walls if model.walls.following is not None else None
+        gap, _, _, _, _ = wall_gap(x[oi], a[ok], b[ok], model.walls.skip_start[ok], old_side, shared_end)
         held = (wold.j < n_walls) & (old_side != 0) & (gap < 0)
         keep = jnp.zeros((model.n + 1, n_walls + 1), bool).at[wold.i, wold.j].max(held)[:model.n, :n_walls]
         wi, wk, wflags, wall_found = nb.wall_pairs(
@@ -338,7 +369,7 @@ def make_step(model: Model, rebuild: bool = True) -> Callable[[Params, State], S
                 limited = limited & free  # prescribed velocities are left alone
                 velocity = jnp.where(limited[:, None], capped, velocity)
                 position = state.position + model.dt * velocity
-                changes["limited"] = state.limited + jnp.sum(limited, dtype=jnp.int32)
+                changes["limited"] = state.limited + jnp.sum(limited, dtype=state.limited.dtype)
         if model.compensated:
             with jax.named_scope("compensated_sums"):
                 position, changes["position_error"] = compensated_add(
@@ -401,7 +432,8 @@ def elastic_energy(model: Model, params: Params, state: State):
         i, k = jnp.minimum(w.i, model.n - 1), jnp.minimum(w.j, model.walls.count - 1)
         a, b = wall_positions(model.walls, state.time)
         side = w.side if w.side is not None else jnp.zeros_like(w.shear)
-        dw, _, valid, _ = wall_gap(x[i], a[k], b[k], model.walls.skip_start[k], side)
+        shared_end = model.walls.following[k] < model.walls.count if model.walls.following is not None else None
+        dw, _, valid, _, _ = wall_gap(x[i], a[k], b[k], model.walls.skip_start[k], side, shared_end)
         on = (w.j < model.walls.count) & valid & alive[i] & (state.time < params.wall_remove_at)[k]
         overlap = jnp.where(on, jnp.maximum(r[i] - dw, 0), 0)
         kn = table.kn[state.material[i] * model.n_materials + model.walls.material[k]]
@@ -619,6 +651,8 @@ def build(scene: Scene, *, materials_for_fill=()) -> Simulation:
             velocity=jnp.asarray(scene.wall_velocity, dtype),
             material=jnp.asarray(scene.wall_material, jnp.int32),
             skip_start=jnp.asarray(scene.wall_skip_start, bool),
+            **dict(zip(("previous", "following"),
+                       (jnp.asarray(v) for v in wall_neighbours(scene.wall_start, scene.wall_end, scene.wall_skip_start)))),
         )
     kw = scene.wall_capacity or kw_start
     particle_mats = set(np.unique(scene.material).tolist()) | set(materials_for_fill)
@@ -765,7 +799,7 @@ def initial_state(scene: Scene, model: Model) -> State:
         needed=jnp.zeros((3,), jnp.int32),
         position_error=jnp.zeros_like(position) if model.compensated else None,
         time_error=jnp.zeros((), dtype) if model.compensated else None,
-        limited=jnp.zeros((), jnp.int32) if model.displacement_limit is not None else None,
+        limited=jnp.zeros((), jnp.int64) if model.displacement_limit is not None else None,
     )
 
 
@@ -781,7 +815,7 @@ def complete_state(model: Model, state: State) -> State:
         changes["position_error"] = jnp.zeros_like(state.position)
         changes["time_error"] = jnp.zeros_like(state.time)
     if model.displacement_limit is not None and getattr(state, "limited", None) is None:
-        changes["limited"] = jnp.zeros((), jnp.int32)
+        changes["limited"] = jnp.zeros((), jnp.int64)
     return state.replace(**changes) if changes else state
 
 

@@ -67,7 +67,7 @@ class State:
     # jaxdraw.integrate; None where the model does not compensate).
     position_error: Optional[jax.Array] = None
     time_error: Optional[jax.Array] = None
-    # [] int32 disk-steps the displacement limit acted on (None without one).
+    # [] int64 disk-steps the displacement limit acted on (None without one).
     limited: Optional[jax.Array] = None
 
     def replace(self, **changes) -> "State":

@@ -23,13 +23,19 @@ measured from that face,
 so a disk pressed into a wall by a deep overlap elsewhere is pushed back
 towards its own face even after its centre has crossed the segment's line
 (gap < 0, overlap R - gap > R), instead of being pushed out of the far face.
-Over an end point (s clipped to 0 or 1) the side follows the disk, so a disk
-may go round the end of a free-standing wall.
+Over a free end point (s clipped to 0 or 1) the side follows the disk, so a
+disk may go round the end of a free-standing wall. At a vertex shared by two
+segments of a polyline the face passes from the segment whose interior the
+disk is over to the other one, and a disk past the line at such a vertex is
+held by the face of the segment that owns the vertex (measured from that
+segment's line extended), so a disk pressed into a floor of several segments
+stays held as it slides from one to the next.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from typing import Optional
 
 import jax
 import jax.numpy as jnp
@@ -50,6 +56,10 @@ class Walls:
     velocity: jax.Array
     material: jax.Array
     skip_start: jax.Array
+    # [W] int32: the segment of the same polyline that ends where this one
+    # starts, and the one that starts where this one ends (W: none).
+    previous: Optional[jax.Array] = None
+    following: Optional[jax.Array] = None
 
     @property
     def count(self) -> int:
@@ -77,13 +87,16 @@ def closest_point(x, a, b, skip_start):
     return point, valid
 
 
-def wall_gap(x, a, b, skip_start, side):
+def wall_gap(x, a, b, skip_start, side, shared_end=None):
     """Gap between disk centres x and segments (a, b), measured from the face
     ``side`` (+1, -1, or 0 for none yet: then the current one), broadcasting.
+    shared_end: where the segment's end vertex is shared with the next segment
+    of its polyline (None: nowhere).
 
     Returns (gap [...], n [..., 2] unit vector from the centre towards the
-    wall, valid [...], side [...] to store: the contact's face, which follows
-    the disk over the end points).
+    wall, valid [...], face [...]: the face used, or the current one where
+    the face does not apply (free end points), region [...] int: 0 interior,
+    -1 start vertex, +1 end vertex).
     """
     ab = b - a
     length2 = jnp.sum(ab * ab, axis=-1)
@@ -97,14 +110,47 @@ def wall_gap(x, a, b, skip_start, side):
     signed = mx * (x[..., 0] - a[..., 0]) + my * (x[..., 1] - a[..., 1])
     current = jnp.where(signed < 0, -1, 1).astype(x.dtype)
     interior = (raw > 0) & (raw < 1) & (length2 > 0)
-    face = jnp.where(interior & (side != 0), side, current)
+    region = jnp.where(interior, 0, jnp.where(raw <= 0, -1, 1))
+    held = side != 0
+    # The face formula applies over the interior, and past the line at a
+    # shared end vertex (the line extended), where a disk's centre is on the
+    # far side of the face it holds.
+    by_face = interior & held
+    if shared_end is not None:
+        by_face = by_face | ((region == 1) & shared_end & held & (side * signed < 0) & (length2 > 0))
+    face = jnp.where(by_face, side, current)
     # End points: the direction to the closest point (zero where coincident).
     dx, dy = point[..., 0] - x[..., 0], point[..., 1] - x[..., 1]
     d2 = dx * dx + dy * dy
     radial = d2 > 0
     d = jnp.where(radial, jnp.sqrt(jnp.where(radial, d2, 1)), 0)
     inv = jnp.where(radial, 1 / jnp.where(radial, d, 1), 0)
-    gap = jnp.where(interior, face * signed, d)
-    nx = jnp.where(interior, -face * mx, dx * inv)
-    ny = jnp.where(interior, -face * my, dy * inv)
-    return gap, jnp.stack([nx, ny], axis=-1), valid, face
+    use_face = interior | by_face
+    gap = jnp.where(use_face, face * signed, d)
+    nx = jnp.where(use_face, -face * mx, dx * inv)
+    ny = jnp.where(use_face, -face * my, dy * inv)
+    return gap, jnp.stack([nx, ny], axis=-1), valid, face, region
+
+
+def neighbours(start, end, skip_start):
+    """(previous [W], following [W]) int32 of :class:`Walls` from the end points
+    and skip_start (host side, numpy): the segment ending where a segment with
+    skip_start starts, W where there is none."""
+    import numpy as np
+
+    start, end = np.asarray(start, float), np.asarray(end, float)
+    w = len(start)
+    previous = np.full(w, w, np.int32)
+    following = np.full(w, w, np.int32)
+    for k in np.flatnonzero(np.asarray(skip_start, bool)):
+        # Within a polyline the previous segment is k - 1; a closed polyline's
+        # first segment follows its last, the next one ending at its start.
+        if k > 0 and np.allclose(end[k - 1], start[k]):
+            j = k - 1
+        else:
+            later = [j for j in range(k + 1, w) if np.allclose(end[j], start[k])]
+            if not later:
+                continue
+            j = later[0]
+        previous[k], following[j] = j, k
+    return previous, following

@@ -499,8 +499,8 @@ def test_too_dense_generate_says_how_many_were_placed(tmp_path):
     assert info.value.field == "generate[0].count"
     m = re.search(r"(\d+) of 18\b", str(info.value))
     assert m, str(info.value)
-    # 18 disks of r = 0.01 would cover 0.88 of the 0.08 x 0.08 their centres may
-    # take: below the densest packing, above what random placement reaches (0.547)
+    # 18 disks of r = 0.01 would cover 0.57 of the 0.1 x 0.1 region: less than
+    # all of it, more than random placement reaches
     assert 0 < int(m.group(1)) < 18
 
 
@@ -524,7 +524,7 @@ def test_a_count_beyond_random_packing_fails_before_placing(tmp_path):
     with pytest.raises(SceneError) as info:
         load(tmp_path, scene_text(extra=extra))
     assert info.value.field == "generate[0].count"
-    assert "0.9069" in str(info.value)
+    assert "3.14e+03 times the region's area" in str(info.value)
     # Just below the bound it is still attempted (and placed).
     ok = '[[generate]]\nmaterial = "ore"\ncount = 50\nradius = 0.01\nregion = [0.0, 0.0, 0.3, 0.3]\n'
     assert load(tmp_path, scene_text(extra=ok)).n_particles == 52

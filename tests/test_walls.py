@@ -181,3 +181,35 @@ def test_disk_goes_round_the_end_of_a_free_standing_wall(precision):
     assert np.all(x > 0)  # ...on the right
     assert x[-1] >= r * (1 - 1e-3)  # not pressed into the face
     assert np.max(np.abs(obs["velocity"][:, 0, 0])) < 2.0  # and not shot sideways
+
+
+@pytest.mark.parametrize("closed", [False, True])
+def test_pressed_disk_slides_across_a_shared_vertex_and_stays_held(precision, closed):
+    """The disk of the test above, pressed 2 R past a floor made of two
+    segments of one polyline, slides across their shared vertex at 1 m/s
+    (no friction): the face passes from one segment to the next, and the disk
+    stays held 2 R below the line instead of being pushed through. With the
+    floor the closing segments of a closed polyline, the shared vertex is
+    the one between its last and first segments."""
+    r = 0.01
+    m_ore, m_wall = ore(friction=0.0), wall(friction=0.0)
+    mass = m_ore.density * math.pi * r**2
+    k = m_ore.kn * m_wall.kn / (m_ore.kn + m_wall.kn)
+    g = 3 * k * r / mass
+    if closed:  # the floor's two halves are the last and the first segment
+        points = [[1.0, 0.0], [2.0, 0.0], [2.0, 1.0], [0.0, 1.0], [0.0, 0.0], [1.0, 0.0]]
+    else:
+        points = [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]
+    scene = scene_of(
+        [m_ore, m_wall],
+        {"position": [[0.9, r]], "radius": r, "material": "ore", "velocity": [[1.0, 0.0]]},
+        [{"points": points, "material": "wall"}],
+        precision=precision, gravity=(0.0, -g), local_damping=0.7,
+    )
+    sim, _, obs = trajectory(scene, 1000, fields=("position",))
+    n = int(0.2 / sim.model.dt)
+    sim, _, obs = trajectory(scene, n, fields=("position",))
+    x, y = obs["position"][:, 0, 0], obs["position"][:, 0, 1]
+    assert x[-1] > 1.05  # it crossed the vertex at x = 1
+    assert np.min(y) > -4 * r
+    assert y[-1] == pytest.approx(r - mass * g / k, rel=tol(precision, 1e-3, 1e-3))
