@@ -215,10 +215,10 @@ def starting_capacities(position, radius, skin, wall_start, wall_end, margin: fl
         count = int(np.sum(np.linalg.norm(position[i] - position[j], axis=1) < radius[i] + radius[j] + skin))
     walls, row = 0, 0
     if len(wall_start):
-        a, b = np.asarray(wall_start, float), np.asarray(wall_end, float)
-        ab = b - a
-        s = np.clip(np.einsum("nwk,wk->nw", position[:, None] - a[None], ab) / np.sum(ab * ab, axis=1), 0, 1)
-        gap = np.linalg.norm(a[None] + s[..., None] * ab[None] - position[:, None], axis=-1)
+        from jaxdraw.walls import segment_distances
+
+        ab = np.asarray(wall_end, float) - np.asarray(wall_start, float)
+        gap = segment_distances(position, wall_start, wall_end)
         walls = int(np.sum(gap < radius[:, None] + skin))
         # A settled layer: one row of the smallest disks along one face of
         # every wall (with skin < R no second row comes within reach), which a

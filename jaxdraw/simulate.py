@@ -37,7 +37,7 @@ from jaxdraw.scene import Scene, SceneError
 from jaxdraw.sinks import in_regions
 from jaxdraw.state import ContactList, Params, State
 from jaxdraw.walls import Walls, wall_gap, wall_positions
-from jaxdraw.walls import neighbours as wall_neighbours
+from jaxdraw.walls import neighbours as wall_neighbours, segment_distances
 
 DTYPES = {"float32": jnp.float32, "float64": jnp.float64}
 
@@ -203,9 +203,7 @@ def wall_interactions(model: Model, table, state: State, mass, remove_at):
     a, b = wall_positions(walls, state.time)
     pos = state.position[i]
     listed = c.j < n_walls
-    side = c.side if c.side is not None else jnp.zeros_like(c.shear)
-    shared_end = walls.following[k] < n_walls if walls.following is not None else None
-    d, normal, valid, face, region = wall_gap(pos, a[k], b[k], walls.skip_start[k], side, shared_end)
+    side, (d, normal, valid, face, region) = _listed_wall_gaps(walls, c, pos, a, b, k)
     active = listed & valid & (state.time < remove_at)[k]  # alive disks only, as above
     side = _pass_faces(walls, c, k, side, face, region)
     nx, ny = normal[:, 0], normal[:, 1]
@@ -234,6 +232,15 @@ def wall_interactions(model: Model, table, state: State, mass, remove_at):
     torque = arm * fs + mr if model.physics.rolling else arm * fs
     force, torque = _scatter_pairs(n_slots, c.i, None, -fn * nx - fs * ny, -fn * ny + fs * nx, torque)
     return force, torque, ContactList(c.i, c.j, shear, rolling, jnp.where(listed, side, 0))
+
+
+def _listed_wall_gaps(walls: Walls, c: ContactList, x, a, b, k):
+    """:func:`jaxdraw.walls.wall_gap` for the entries of a wall list: centres
+    x [P, 2], wall ids k [P], ends a, b [W, 2], each entry's stored face.
+    Returns (stored side, (gap, n, valid, face, region))."""
+    side = c.side if c.side is not None else jnp.zeros_like(c.shear)
+    shared_end = walls.following[k] < walls.count if walls.following is not None else None
+    return side, wall_gap(x, a[k], b[k], walls.skip_start[k], side, shared_end)
 
 
 def _pass_faces(walls: Walls, c: ContactList, k, side, face, region):
@@ -288,14 +295,12 @@ def rebuild_lists(model: Model, state: State) -> State:
     if model.walls is not None:
         a, b = wall_positions(model.walls, state.time)
         wold = state.wall_contacts
-        old_side = wold.side if wold.side is not None else jnp.zeros_like(wold.shear)
         # A contact whose disk is within reach of its own face stays listed
         # even when the centre is past the wall's line (farther than R + skin
         # from the segment on the other side).
         n_walls = model.walls.count
         oi, ok = jnp.minimum(wold.i, model.n - 1), jnp.minimum(wold.j, n_walls - 1)
-        shared_end = model.walls.following[ok] < n_walls if model.walls.following is not None else None
-        gap, _, _, _, _ = wall_gap(x[oi], a[ok], b[ok], model.walls.skip_start[ok], old_side, shared_end)
+        old_side, (gap, *_) = _listed_wall_gaps(model.walls, wold, x[oi], a, b, ok)
         held = (wold.j < n_walls) & (old_side != 0) & (gap < 0)
         keep = jnp.zeros((model.n + 1, n_walls + 1), bool).at[wold.i, wold.j].max(held)[:model.n, :n_walls]
         wi, wk, wflags, wall_found = nb.wall_pairs(
@@ -431,9 +436,7 @@ def elastic_energy(model: Model, params: Params, state: State):
         w = state.wall_contacts
         i, k = jnp.minimum(w.i, model.n - 1), jnp.minimum(w.j, model.walls.count - 1)
         a, b = wall_positions(model.walls, state.time)
-        side = w.side if w.side is not None else jnp.zeros_like(w.shear)
-        shared_end = model.walls.following[k] < model.walls.count if model.walls.following is not None else None
-        dw, _, valid, _, _ = wall_gap(x[i], a[k], b[k], model.walls.skip_start[k], side, shared_end)
+        _, (dw, _, valid, _, _) = _listed_wall_gaps(model.walls, w, x[i], a, b, k)
         on = (w.j < model.walls.count) & valid & alive[i] & (state.time < params.wall_remove_at)[k]
         overlap = jnp.where(on, jnp.maximum(r[i] - dw, 0), 0)
         kn = table.kn[state.material[i] * model.n_materials + model.walls.material[k]]
@@ -656,7 +659,7 @@ def build(scene: Scene, *, materials_for_fill=()) -> Simulation:
         )
     kw = scene.wall_capacity or kw_start
     particle_mats = set(np.unique(scene.material).tolist()) | set(materials_for_fill)
-    limit = _displacement_limit(scene, skin)
+    limit = _displacement_limit(scene)
     model = Model(
         n=n,
         dt=dt,
@@ -710,18 +713,12 @@ def deepest_overlap(scene: Scene) -> float:
             depth = (r[i] + r[j] - np.linalg.norm(x[j] - x[i], axis=1)) / np.minimum(r[i], r[j])
             deepest = max(deepest, float(depth.max()))
     if scene.n_walls and len(x):
-        a, b = np.asarray(scene.wall_start, float), np.asarray(scene.wall_end, float)
-        ab = b - a
-        length2 = np.maximum(np.sum(ab * ab, axis=1), 1e-300)
-        for k in range(0, len(x), 4096):  # bounded memory for many disks and walls
-            p = x[k:k + 4096]
-            t = np.clip(np.einsum("nwk,wk->nw", p[:, None] - a[None], ab) / length2, 0, 1)
-            gap = np.linalg.norm(a[None] + t[..., None] * ab[None] - p[:, None], axis=-1)
-            deepest = max(deepest, float(np.max((r[k:k + 4096, None] - gap) / r[k:k + 4096, None])))
+        gap = segment_distances(x, scene.wall_start, scene.wall_end)
+        deepest = max(deepest, float(np.max((r[:, None] - gap) / r[:, None])))
     return deepest
 
 
-def _displacement_limit(scene: Scene, skin: float) -> Optional[float]:
+def _displacement_limit(scene: Scene) -> Optional[float]:
     """The model's displacement limit from ``scene.max_displacement``."""
     value = scene.max_displacement
     if value == "auto":
@@ -809,12 +806,12 @@ def complete_state(model: Model, state: State) -> State:
     pytree structure is the one the step returns."""
     changes = {}
     wc = state.wall_contacts
-    if model.walls is not None and wc is not None and getattr(wc, "side", None) is None:
+    if model.walls is not None and wc is not None and wc.side is None:
         changes["wall_contacts"] = ContactList(wc.i, wc.j, wc.shear, wc.rolling, jnp.zeros_like(wc.shear))
-    if model.compensated and getattr(state, "position_error", None) is None:
+    if model.compensated and state.position_error is None:
         changes["position_error"] = jnp.zeros_like(state.position)
         changes["time_error"] = jnp.zeros_like(state.time)
-    if model.displacement_limit is not None and getattr(state, "limited", None) is None:
+    if model.displacement_limit is not None and state.limited is None:
         changes["limited"] = jnp.zeros((), jnp.int64)
     return state.replace(**changes) if changes else state
 

@@ -39,6 +39,7 @@ from typing import Optional
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 @jax.tree_util.register_dataclass
@@ -136,8 +137,6 @@ def neighbours(start, end, skip_start):
     """(previous [W], following [W]) int32 of :class:`Walls` from the end points
     and skip_start (host side, numpy): the segment ending where a segment with
     skip_start starts, W where there is none."""
-    import numpy as np
-
     start, end = np.asarray(start, float), np.asarray(end, float)
     w = len(start)
     previous = np.full(w, w, np.int32)
@@ -154,3 +153,18 @@ def neighbours(start, end, skip_start):
             j = later[0]
         previous[k], following[j] = j, k
     return previous, following
+
+
+def segment_distances(position, start, end, chunk: int = 4096):
+    """[N, W] distance from each disk centre to each segment: the host (numpy)
+    form of :func:`closest_point`, in chunks of disks to bound memory."""
+    x = np.asarray(position, float).reshape(-1, 2)
+    a, b = np.asarray(start, float).reshape(-1, 2), np.asarray(end, float).reshape(-1, 2)
+    ab = b - a
+    length2 = np.maximum(np.sum(ab * ab, axis=1), 1e-300)
+    out = np.empty((len(x), len(a)))
+    for k in range(0, len(x), chunk):
+        p = x[k:k + chunk]
+        s = np.clip(np.einsum("nwk,wk->nw", p[:, None] - a[None], ab) / length2, 0, 1)
+        out[k:k + chunk] = np.linalg.norm(a[None] + s[..., None] * ab[None] - p[:, None], axis=-1)
+    return out
