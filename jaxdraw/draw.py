@@ -31,9 +31,10 @@ checkpoints. The stages, on the scene of :func:`jaxdraw.paper.build_scene`:
    (height, boundary) from the drawn disks' initial positions, the barrier's
    profile with its Gaussian and parabola fits, the cavity and its shape.
 
-The draw ends after a draw that yields less than ``min_draw_mass`` (which
-covers a flow that has stopped), when a barrier disk leaves through the
-drawpoint, or after ``max_draws``.
+The draw ends after a draw in which less than ``min_draw_mass`` flowed out
+by itself (the mass hang-up clearing pulls out does not count: the flow has
+stopped when only clearing still yields ore), when a barrier disk leaves
+through the drawpoint, or after ``max_draws``.
 
 Settling criterion (stages 1 and 3): the mean kinetic energy per disk,
 translational and rotational, falls below ``settle_ratio * m g d``, with m and
@@ -143,6 +144,27 @@ def place_fill(rng, count: int, radius: float, positions, radii, x_min: float, x
 
 # --------------------------------------------------------------------------
 # Books
+
+
+def end_reason(setup, number: int, mass: float, cleared: float, barrier_drawn: int) -> Optional[str]:
+    """Why the draw ends after draw ``number``, or None if it goes on.
+
+    mass: what the draw yielded [kg]; cleared: the part of it that hang-up
+    clearing pulled out [kg]. The draw ends when a barrier disk has left
+    through the drawpoint, when the ore that flowed out by itself (mass -
+    cleared) is less than ``min_draw_mass`` (the flow has stopped, though
+    clearing still pulls disks out of the funnel), or at ``max_draws``.
+    """
+    flowed = mass - cleared
+    if barrier_drawn:
+        return f"the barrier reached the drawpoint in draw {number}"
+    if flowed < setup.min_draw_mass:
+        also = f" ({cleared:.3g} kg more pulled out by hang-up clearing)" if cleared > 0 else ""
+        return (f"draw {number} yielded {flowed:.3g} kg by flow{also}, "
+                f"less than min_draw_mass = {setup.min_draw_mass} kg")
+    if number >= setup.max_draws:
+        return f"max_draws = {setup.max_draws} reached"
+    return None
 
 
 class Particles:
@@ -574,6 +596,7 @@ class DrawRun:
         s = self.setup
         number = len(self.records) + 1
         mass, barrier = 0.0, 0
+        cleared_before = self.hangup_mass
         every = s.chunks_per_draw // s.snapshots_per_draw
         for k in range(s.chunks_per_draw):
             self._advance("draw", 1, self.draw_params)
@@ -594,12 +617,7 @@ class DrawRun:
                 self._snapshot(number, f"draw {number}")
         record = self._analyse(number, mass)
         self.records.append(record)
-        if record.barrier_drawn:
-            self.stopped = f"the barrier reached the drawpoint in draw {number}"
-        elif mass < s.min_draw_mass:
-            self.stopped = f"draw {number} yielded {mass:.3g} kg, less than min_draw_mass = {s.min_draw_mass} kg"
-        elif number >= s.max_draws:
-            self.stopped = f"max_draws = {s.max_draws} reached"
+        self.stopped = end_reason(s, number, mass, self.hangup_mass - cleared_before, record.barrier_drawn)
         self.stage_seconds["draw"] = self.stage_seconds.get("draw", 0.0) + _time.perf_counter() - t0
         return record
 

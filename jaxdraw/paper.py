@@ -211,7 +211,8 @@ class DrawSetup:
       draw_interval [s]: simulated time of one draw.
       chunk_time [s]: host check interval within a draw (drawn particles
         recorded, fill generated); divides draw_interval.
-      min_draw_mass [kg]: the draw ends after a draw that yields less
+      min_draw_mass [kg]: the draw ends after a draw in which less than this
+        flowed out by itself, not counting what hang-up clearing pulled out
         (the paper's last two draws yielded 22 and 2 kg).
       max_draws: the draw ends after this many draws at the latest.
       hangup_time [s], hangup_disks: when no disk has left through the

@@ -264,3 +264,14 @@ def test_drop_heights_and_fill_placement():
     assert abs(placed[0, 0] - bed[7, 0]) < 2 * r
     # Level: the fill spreads across the bed instead of piling up.
     assert placed[:, 1].max() - placed[:, 1].min() < 4 * r
+
+
+def test_the_draw_ends_when_only_hang_up_clearing_still_yields_ore():
+    s = tiny_setup(min_draw_mass=5.0, max_draws=30)
+    assert draw.end_reason(s, 3, 40.0, 30.0, 0) is None  # 10 kg flowed by itself
+    reason = draw.end_reason(s, 3, 40.0, 36.0, 0)  # 4 kg flowed, 36 kg pulled out
+    assert reason is not None and "4 kg by flow" in reason and "36 kg" in reason
+    assert "by flow," in draw.end_reason(s, 4, 2.0, 0.0, 0)  # the paper's last draw: 2 kg
+    assert "barrier" in draw.end_reason(s, 4, 40.0, 0.0, 1)
+    assert "max_draws" in draw.end_reason(s, 30, 40.0, 0.0, 0)
+    assert draw.end_reason(s, 29, 40.0, 0.0, 0) is None
