@@ -313,6 +313,8 @@ class DrawRun:
         self.stage_seconds: dict[str, float] = {"build": _time.perf_counter() - t0}
         self.stage_info: dict[str, dict] = {}
         self.particle_steps = 0
+        # The engine's clocks and regrowths before this process (a resumed run).
+        self.engine_before = dict(compile_seconds=0.0, run_seconds=0.0, regrowths=0)
         self._ore_mass = setup.ore_disk_mass()
         self._mgd = self._ore_mass * GRAVITY * 2 * setup.ore_radius
         self._density = np.asarray([getattr(t, "density", 0.0) for t in setup.tables], float)
@@ -353,7 +355,14 @@ class DrawRun:
         return dict(stage=stage, draw=len(self.records) + (1 if stage == "draw" else 0),
                     time=self.steps * self.dt, draw_time=self.draw_steps * self.dt,
                     accumulated_mass=float(self.particles.mass[drawn & (self.particles.material != BARRIER)].sum()),
-                    particle_steps=self.particle_steps, run_seconds=self.runner.run_seconds)
+                    particle_steps=self.particle_steps, run_seconds=self.engine_totals()["run_seconds"])
+
+    def engine_totals(self) -> dict:
+        """Compile and stepping seconds and buffer regrowths of the whole run, across resumes."""
+        r = self.runner
+        b = self.engine_before
+        return dict(compile_seconds=b["compile_seconds"] + r.compile_seconds,
+                    run_seconds=b["run_seconds"] + r.run_seconds, regrowths=b["regrowths"] + r.regrowths)
 
     def _mean_kinetic_energy(self) -> float:
         ke = float(_kinetic_energy_fn(self.model)(self.runner.params, self.state))
@@ -678,6 +687,7 @@ class DrawRun:
     def checkpoint(self) -> dict:
         """Everything needed to go on: plain Python and numpy (for pickle)."""
         host = {k: v for k, v in vars(self).items() if k not in ("runner", "on_progress", "state", "layout", "base_params", "draw_params")}
+        host["engine_before"] = self.engine_totals()
         return dict(
             setup=self.setup,
             model=self.model,
@@ -736,9 +746,7 @@ class DrawRun:
             stages=self.stage_info,
             stage_seconds=self.stage_seconds,
             wall_seconds=sum(v for k, v in self.stage_seconds.items() if k != "wall"),
-            compile_seconds=self.runner.compile_seconds,
-            run_seconds=self.runner.run_seconds,
-            buffer_regrowths=self.runner.regrowths,
+            **{("buffer_regrowths" if k == "regrowths" else k): v for k, v in self.engine_totals().items()},
             hangups=self.hangups,
             hangup_mass=self.hangup_mass,
         )

@@ -154,10 +154,19 @@ def test_synchronous_filling_follows_the_mass_drawn(tiny):
 
 def test_resume_ends_with_the_same_results(tiny):
     run, seen = tiny
-    resumed = draw.DrawRun.restore(pickle.loads(seen["after_1"]))
+    data = pickle.loads(seen["after_1"])
+    resumed = draw.DrawRun.restore(data)
     assert len(resumed.records) == 1
+    before = data["host"]["engine_before"]
+    assert before["run_seconds"] > 0 and before["compile_seconds"] > 0
     for _ in resumed.draws():
         pass
+    # The engine's clocks go on from the checkpoint's, so particle-steps/s
+    # stays the whole run's rate after a resume.
+    totals = resumed.summary()
+    assert totals["run_seconds"] == pytest.approx(before["run_seconds"] + resumed.runner.run_seconds)
+    assert totals["compile_seconds"] == pytest.approx(before["compile_seconds"] + resumed.runner.compile_seconds)
+    assert totals["buffer_regrowths"] == before["regrowths"] + resumed.runner.regrowths
     assert resumed.stopped == run.stopped
     assert len(resumed.records) == len(run.records)
     for a, b in zip(run.records, resumed.records):
