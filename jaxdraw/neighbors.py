@@ -199,20 +199,32 @@ def carry_history(old_i, old_j, new_i, new_j, n_j: int, *values, n_i=None):
     return tuple(jnp.where(found, v[source], 0) for v in values)
 
 
-def starting_capacities(position, radius, skin, wall_start, wall_end, margin: float = 1.5):
-    """Pair-list capacities that hold the lists of the initial positions with
-    room to spare (host side, numpy and scipy); a denser state later grows them
-    through the overflow mechanism. Returns (particle_pairs, wall_pairs)."""
+def close_pairs(position, radius, skin: float = 0.0):
+    """Host side (numpy, scipy): disk pairs whose surfaces are closer than
+    ``skin`` [m], as (i, j, gap) with i < j and gap = |x_j - x_i| - R_i - R_j
+    [m] (negative where they overlap)."""
     from scipy.spatial import cKDTree
 
     position = np.asarray(position, float)
     radius = np.asarray(radius, float)
+    if len(position) < 2:
+        empty = np.zeros(0, np.intp)
+        return empty, empty, np.zeros(0)
+    pairs = cKDTree(position).query_pairs(2 * float(radius.max()) + skin, output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    gap = np.linalg.norm(position[j] - position[i], axis=1) - radius[i] - radius[j]
+    near = gap < skin
+    return i[near], j[near], gap[near]
+
+
+def starting_capacities(position, radius, skin, wall_start, wall_end, margin: float = 1.5):
+    """Pair-list capacities that hold the lists of the initial positions with
+    room to spare (host side, numpy and scipy); a denser state later grows them
+    through the overflow mechanism. Returns (particle_pairs, wall_pairs)."""
+    position = np.asarray(position, float)
+    radius = np.asarray(radius, float)
     n = len(position)
-    pairs = cKDTree(position).query_pairs(2 * radius.max() + skin, output_type="ndarray")
-    count = 0
-    if len(pairs):
-        i, j = pairs[:, 0], pairs[:, 1]
-        count = int(np.sum(np.linalg.norm(position[i] - position[j], axis=1) < radius[i] + radius[j] + skin))
+    count = len(close_pairs(position, radius, skin)[0])
     walls, row = 0, 0
     if len(wall_start):
         from jaxdraw.walls import segment_distances

@@ -14,9 +14,9 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from jaxdraw.materials import Material
+from jaxdraw.neighbors import close_pairs
 from jaxdraw.packing import PackingError, random_disks
 from jaxdraw.scene import BondSpec, Scene, SceneError, walls_from_polylines
 
@@ -304,12 +304,10 @@ def _missing(field):
 
 def _check_overlaps(position, radius, tolerance, group_sizes):
     """Explicit disks may not overlap by more than ``tolerance`` x the smaller radius."""
-    tree = cKDTree(position)
-    pairs = tree.query_pairs(2 * float(radius.max()), output_type="ndarray")
-    if len(pairs) == 0:
+    i, j, gap = close_pairs(position, radius)
+    if len(i) == 0:
         return
-    i, j = pairs[:, 0], pairs[:, 1]
-    overlap = radius[i] + radius[j] - np.linalg.norm(position[i] - position[j], axis=1)
+    overlap = -gap
     bad = overlap > tolerance * np.minimum(radius[i], radius[j])
     if bad.any():
         k = int(np.argmax(np.where(bad, overlap, -np.inf)))

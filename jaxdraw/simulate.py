@@ -701,17 +701,12 @@ AUTO_DISPLACEMENT_LIMIT = 0.1
 def deepest_overlap(scene: Scene) -> float:
     """The deepest initial overlap (disk-disk and disk-wall) as a fraction of
     the smaller radius involved (host side, scipy)."""
-    from scipy.spatial import cKDTree
-
     x = np.asarray(scene.position, float)
     r = np.asarray(scene.radius, float)
     deepest = 0.0
-    if len(x) > 1:
-        pairs = cKDTree(x).query_pairs(2 * r.max(), output_type="ndarray")
-        if len(pairs):
-            i, j = pairs[:, 0], pairs[:, 1]
-            depth = (r[i] + r[j] - np.linalg.norm(x[j] - x[i], axis=1)) / np.minimum(r[i], r[j])
-            deepest = max(deepest, float(depth.max()))
+    i, j, gap = nb.close_pairs(x, r)
+    if len(i):
+        deepest = float(np.max(-gap / np.minimum(r[i], r[j])))
     if scene.n_walls and len(x):
         gap = segment_distances(x, scene.wall_start, scene.wall_end)
         deepest = max(deepest, float(np.max((r[:, None] - gap) / r[:, None])))

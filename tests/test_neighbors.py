@@ -608,3 +608,18 @@ def test_starting_wall_capacity_holds_a_layer_settled_on_the_walls():
                            jnp.asarray(starts), jnp.asarray(ends), jnp.zeros(4, bool), skin=skin,
                            capacity=10_000, return_count=True)
     assert 100 < int(found) <= capacity
+
+
+@pytest.mark.parametrize("skin", [0.0, 0.003])
+def test_host_close_pairs_equal_brute_force(skin):
+    rng = np.random.default_rng(4)
+    x = rng.uniform(0, 0.2, (300, 2))
+    r = rng.uniform(0.004, 0.008, 300)
+    i, j, gap = nb.close_pairs(x, r, skin)
+    d = np.linalg.norm(x[:, None] - x[None], axis=-1) - r[:, None] - r[None]
+    bi, bj = np.nonzero(np.triu(d < skin, k=1))
+    assert len(bi) > 20
+    assert set(zip(i.tolist(), j.tolist())) == set(zip(bi.tolist(), bj.tolist()))
+    assert np.all(i < j)
+    np.testing.assert_allclose(gap, d[i, j], rtol=0, atol=1e-15)
+    assert len(nb.close_pairs(x[:1], r[:1])[0]) == 0
