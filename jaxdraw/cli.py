@@ -1,7 +1,8 @@
 """The ``jaxdraw`` command line: a thin layer that owns all file output.
 
     jaxdraw simulate SCENE.toml --out DIR [--precision float32|float64] [--no-progress]
-    jaxdraw draw [--scene quick|paper] [--out DIR] [--resume] [--precision ...]
+    jaxdraw draw [--scene quick|paper] [--out DIR] [--resume] [--precision float32|float64]
+                 [--barrier-radius R] [--max-draws N] [--no-progress] [--no-gif]
 
 ``simulate`` writes its results to a temporary folder beside DIR and moves it
 into place only when the run has finished, so a failed run leaves no
@@ -226,7 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_simulate)
     d = sub.add_parser("draw", help="the paper's single-drawpoint draw under a flexible barrier")
     d.add_argument("--scene", choices=("quick", "paper"), default="quick",
-                   help="quick: a reduced study of a few minutes (default); paper: the paper's model")
+                   help="quick: a reduced study of about a minute (default); paper: the paper's model (hours)")
     d.add_argument("--out", default="results/draw", help="results folder (default results/draw)")
     d.add_argument("--resume", action="store_true", help="continue from the folder's checkpoint")
     d.add_argument("--precision", choices=("float32", "float64"), help="override the scene's precision")

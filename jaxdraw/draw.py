@@ -280,7 +280,8 @@ class DrawRun:
     resumed run ends with the same results as an uninterrupted one).
 
     ``on_progress(info)``: called after every chunk with a dict (stage, draw,
-    time [s], accumulated_mass [kg], particle_steps, run_seconds).
+    time [s], draw_time [s since the drawpoint opened], accumulated_mass [kg],
+    particle_steps, run_seconds (stepping seconds of the whole run)).
     """
 
     def __init__(self, setup: DrawSetup, *, on_progress: Optional[Callable[[dict], None]] = None):

@@ -23,7 +23,7 @@ folder DIR holds (SI units; masses per the disks' thickness t):
 - ``figures/``: the analogues of the paper's Figures 3, 4, 5, 6, 9, 10, 11 and
   ``draw.gif``.
 - ``summary.json`` and ``report.md``, the run beside the paper.
-- ``checkpoints/checkpoint.pkl``: the run after its last draw (a pickle; load
+- ``checkpoints/checkpoint.pkl``: the run after stages 1-4 and after each draw (a pickle; load
   only your own). ``--resume`` continues from it and ends with the same
   results as an uninterrupted run.
 

@@ -16,7 +16,8 @@ and a :class:`Layout` saying which particle slot is what. The scene holds
 - slots 0..nb-1 for the barrier (Table 3), bonded to their neighbours in a
   chain from the start, so that the compiled step contains the bonds; they
   are taken out before stage 1 and brought back in stage 3 (:mod:`jaxdraw.draw`);
-- the ore of stage 1, generated at random, overlaps allowed, between
+- the ore of stage 1, generated at random without overlap at
+  ``relax_radius`` times its size, between
   ``generation_bottom`` and ``generation_top`` (8 and 130 cm);
 - spare slots for the waste of the synchronous filling (Table 4), which reuses
   the slots of the drawn and trimmed disks;
@@ -219,7 +220,8 @@ class DrawSetup:
         drawpoint for hangup_time, the hangup_disks lowest disks in the
         drawpoint's funnel (between its two slopes, below ridge height) are
         pulled out and count as drawn, as a loader clears a hang-up; this
-        repeats every chunk until the flow resumes. 0 turns it off. With
+        repeats every hangup_time (at the first chunk boundary after it)
+        until the flow resumes. 0 turns it off. With
         Table 2's rolling resistance our 2D disks arch across the funnel
         within the first draw (docs/draw.md); the paper's draw ran 28 draws.
       snapshots_per_draw: positions kept per draw for Figure 4 and the
@@ -359,7 +361,8 @@ def paper_setup(**changes) -> DrawSetup:
     The paper does not give the draw's interval, the fill's quantum or its
     stopping mass. The defaults: a draw of 5 s yields about the paper's
     80-110 kg (Table 6) at the ~18 kg/s this model draws; waste follows every
-    10 kg; a draw under 5 kg ends the study, as the paper's last one (2 kg)
+    10 kg; a draw in which less than 5 kg flows out by itself (hang-up
+    clearing not counted) ends the study, as the paper's last one (2 kg)
     would and the one before it (22 kg) would not.
     """
     return DrawSetup(**changes)
@@ -369,7 +372,7 @@ QUICK_HEIGHT = 0.40  # m of ore in the quick scene
 
 
 def quick_setup(**changes) -> DrawSetup:
-    """A reduced version of the paper's study that runs in a few minutes.
+    """A reduced version of the paper's study that runs in about a minute on two cores.
 
     What it changes (docs/draw.md gives the reasoning): the model is 0.64 m
     wide with three drawpoints 0.24 m apart and holds 0.40 m of ore, instead
@@ -535,7 +538,7 @@ def build_scene(s: DrawSetup) -> Layout:
         skin=s.skin,
         cell_capacity=_cell_capacity(r, rb, s.skin),
         # The scene holds the barrier disks where they will go (their slots are
-        # emptied before the first step and refilled at stage 4), so its
+        # emptied before the first step and refilled at stage 3), so its
         # initial overlaps are not the run's; the stages grow disks from half
         # size and never start deep overlaps: no displacement cap.
         max_displacement=0,
