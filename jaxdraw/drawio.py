@@ -464,14 +464,18 @@ def write_report(run: drawlib.DrawRun, out: Path, summary: dict) -> str:
                   f"{_fmt(r['relative_height_at_relative_mass'], '.3f')} |" for r in rows]
         lines.append("")
     lines += ["## Per draw", "",
-              "| draw | mass (kg) | accumulated (kg) | column height (m) | barrier sag (m) | Gaussian R² | "
-              "bottom: parabola R² / Gaussian R² | cavity (cm²) | cavity shape |",
-              "|---:|---:|---:|---:|---:|---:|---|---:|---|"]
+              "| draw | mass (kg) | of it by flow (kg) | accumulated (kg) | column height (m) | barrier sag (m) | "
+              "Gaussian R² | bottom: parabola R² / Gaussian R² | cavity (cm²) | cavity shape |",
+              "|---:|---:|---:|---:|---:|---:|---:|---|---:|---|"]
+    cleared_before = 0.0
     for r in recs:
         g, q, c = r.gaussian, r.parabola, r.cavity
         bottom = f"{_fmt(q.r_squared, '.3f')} / {_fmt(q.gaussian_r_squared, '.3f')}" if q.valid else "—"
-        lines.append(f"| {r.draw} | {r.draw_mass:.1f} | {r.accumulated_mass:.1f} | {r.column_height:.3f} | "
-                     f"{g.amplitude:.3f} | {_fmt(g.r_squared, '.3f')} | {bottom} | {c.area * 1e4:.1f} | {c.label} |")
+        flowed = r.draw_mass - (r.hangup_mass - cleared_before)  # not pulled out by hang-up clearing
+        cleared_before = r.hangup_mass
+        lines.append(f"| {r.draw} | {r.draw_mass:.1f} | {flowed:.1f} | {r.accumulated_mass:.1f} | "
+                     f"{r.column_height:.3f} | {g.amplitude:.3f} | {_fmt(g.r_squared, '.3f')} | {bottom} | "
+                     f"{c.area * 1e4:.1f} | {c.label} |")
     lines.append("")
     lines += ["## Findings of section 3, in this run", ""] + _findings(run, cmp)
     lines += ["", "Files: draws.csv, column_boundary.csv, drawn.csv, particles.csv, barrier_profile.csv, "

@@ -209,6 +209,9 @@ def test_results_folder_follows_the_calibration_contract(tiny, tmp_path):
     assert saved["steps"] == summary["steps"] == run.steps
     report = (tmp_path / "report.md").read_text()
     assert "1403" in report and "2228" in report
+    cleared = np.diff([0.0] + [r.hangup_mass for r in run.records])
+    for r, c in zip(run.records, cleared):  # each draw's mass, then the part that flowed by itself
+        assert f"\n| {r.draw} | {r.draw_mass:.1f} | {r.draw_mass - c:.1f} | {r.accumulated_mass:.1f} |" in report
     assert drawio.load_checkpoint(tmp_path)["setup"] == run.setup
 
 
