@@ -146,16 +146,16 @@ def place_fill(rng, count: int, radius: float, positions, radii, x_min: float, x
 # Books
 
 
-def end_reason(setup, number: int, mass: float, cleared: float, barrier_drawn: int) -> Optional[str]:
+def end_reason(setup, number: int, flowed: float, cleared: float, barrier_drawn: int) -> Optional[str]:
     """Why the draw ends after draw ``number``, or None if it goes on.
 
-    mass: what the draw yielded [kg]; cleared: the part of it that hang-up
-    clearing pulled out [kg]. The draw ends when a barrier disk has left
-    through the drawpoint, when the ore that flowed out by itself (mass -
-    cleared) is less than ``min_draw_mass`` (the flow has stopped, though
+    flowed: the mass that flowed out by itself in the draw [kg] (summed on
+    its own, not as a difference, so that it is exactly 0 when nothing
+    flowed); cleared: the mass hang-up clearing pulled out in it [kg]. The
+    draw ends when a barrier disk has left through the drawpoint, when
+    ``flowed`` is less than ``min_draw_mass`` (the flow has stopped, though
     clearing still pulls disks out of the funnel), or at ``max_draws``.
     """
-    flowed = mass - cleared
     if barrier_drawn:
         return f"the barrier reached the drawpoint in draw {number}"
     if flowed < setup.min_draw_mass:
@@ -605,18 +605,19 @@ class DrawRun:
         t0 = _time.perf_counter()
         s = self.setup
         number = len(self.records) + 1
-        mass, barrier = 0.0, 0
-        cleared_before = self.hangup_mass
+        mass, flowed, cleared, barrier = 0.0, 0.0, 0.0, 0
         every = s.chunks_per_draw // s.snapshots_per_draw
         for k in range(s.chunks_per_draw):
             self._advance("draw", 1, self.draw_params)
             dm, db = self._collect(number)
             if dm > 0:
                 self.last_flow_steps = self.draw_steps
+                flowed += dm
             elif s.hangup_time > 0 and (self.draw_steps - self.last_flow_steps) * self.dt >= s.hangup_time - 1e-9:
                 if self._clear_hangup():
                     dm, db = self._collect(number)
                     self.hangup_mass += dm
+                    cleared += dm
                     self.last_flow_steps = self.draw_steps
             mass += dm
             barrier += db
@@ -627,7 +628,7 @@ class DrawRun:
                 self._snapshot(number, f"draw {number}")
         record = self._analyse(number, mass)
         self.records.append(record)
-        self.stopped = end_reason(s, number, mass, self.hangup_mass - cleared_before, record.barrier_drawn)
+        self.stopped = end_reason(s, number, flowed, cleared, record.barrier_drawn)
         self.stage_seconds["draw"] = self.stage_seconds.get("draw", 0.0) + _time.perf_counter() - t0
         return record
 

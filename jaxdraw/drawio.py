@@ -471,7 +471,8 @@ def write_report(run: drawlib.DrawRun, out: Path, summary: dict) -> str:
     for r in recs:
         g, q, c = r.gaussian, r.parabola, r.cavity
         bottom = f"{_fmt(q.r_squared, '.3f')} / {_fmt(q.gaussian_r_squared, '.3f')}" if q.valid else "—"
-        flowed = r.draw_mass - (r.hangup_mass - cleared_before)  # not pulled out by hang-up clearing
+        # Not pulled out by hang-up clearing; a difference of sums, so clip its rounding below 0.
+        flowed = max(r.draw_mass - (r.hangup_mass - cleared_before), 0.0)
         cleared_before = r.hangup_mass
         lines.append(f"| {r.draw} | {r.draw_mass:.1f} | {flowed:.1f} | {r.accumulated_mass:.1f} | "
                      f"{r.column_height:.3f} | {g.amplitude:.3f} | {_fmt(g.r_squared, '.3f')} | {bottom} | "

@@ -211,7 +211,7 @@ def test_results_folder_follows_the_calibration_contract(tiny, tmp_path):
     assert "1403" in report and "2228" in report
     cleared = np.diff([0.0] + [r.hangup_mass for r in run.records])
     for r, c in zip(run.records, cleared):  # each draw's mass, then the part that flowed by itself
-        assert f"\n| {r.draw} | {r.draw_mass:.1f} | {r.draw_mass - c:.1f} | {r.accumulated_mass:.1f} |" in report
+        assert f"\n| {r.draw} | {r.draw_mass:.1f} | {max(r.draw_mass - c, 0.0):.1f} | {r.accumulated_mass:.1f} |" in report
     assert drawio.load_checkpoint(tmp_path)["setup"] == run.setup
 
 
@@ -280,10 +280,12 @@ def test_drop_heights_and_fill_placement():
 
 def test_the_draw_ends_when_only_hang_up_clearing_still_yields_ore():
     s = tiny_setup(min_draw_mass=5.0, max_draws=30)
-    assert draw.end_reason(s, 3, 40.0, 30.0, 0) is None  # 10 kg flowed by itself
-    reason = draw.end_reason(s, 3, 40.0, 36.0, 0)  # 4 kg flowed, 36 kg pulled out
+    assert draw.end_reason(s, 3, 10.0, 30.0, 0) is None  # 10 kg flowed by itself
+    reason = draw.end_reason(s, 3, 4.0, 36.0, 0)  # 4 kg flowed, 36 kg pulled out
     assert reason is not None and "4 kg by flow" in reason and "36 kg" in reason
     assert "by flow," in draw.end_reason(s, 4, 2.0, 0.0, 0)  # the paper's last draw: 2 kg
     assert "barrier" in draw.end_reason(s, 4, 40.0, 0.0, 1)
     assert "max_draws" in draw.end_reason(s, 30, 40.0, 0.0, 0)
     assert draw.end_reason(s, 29, 40.0, 0.0, 0) is None
+    # min_draw_mass = 0 never ends the draw by flow, even when nothing flowed.
+    assert draw.end_reason(tiny_setup(min_draw_mass=0.0, max_draws=30), 5, 0.0, 2.25, 0) is None
