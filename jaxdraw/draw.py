@@ -236,7 +236,11 @@ class DrawRecord:
     boundary: the column's boundary (analysis.ColumnBoundary); barrier_x,
     barrier_y: the barrier's centre line [m]; gaussian, parabola, cavity:
     analysis fits; steps: engine steps since the start of stage 1;
-    flow_rate [kg/s] over the draw.
+    flow_rate [kg/s] over the draw; barrier_sag [m]: how far the lowest
+    point of the barrier's centre line lies below the barrier's mean height at
+    the start of the draw (measured, unlike the Gaussian fit's amplitude,
+    which extrapolates where the profile does not flatten out within the
+    barrier).
     """
 
     draw: int
@@ -261,6 +265,7 @@ class DrawRecord:
     cavity: analysis.Cavity
     steps: int
     flow_rate: float
+    barrier_sag: float = math.nan  # a default, so that records pickled before it existed still load
 
 
 # --------------------------------------------------------------------------
@@ -682,7 +687,13 @@ class DrawRun:
             cavity=cav,
             steps=self.steps,
             flow_rate=draw_mass / s.draw_interval,
+            barrier_sag=self._barrier_level() - float(np.min(prof.y)) if len(prof.y) else math.nan,
         )
+
+    def _barrier_level(self) -> float:
+        """The barrier's mean centre height at the start of the draw [m]."""
+        p = self.particles
+        return float(np.mean(p.x0[p.material == BARRIER, 1]))
 
     # ------------------------------------------------------------ checkpoints
 
@@ -708,6 +719,9 @@ class DrawRun:
         run.stage_seconds["build"] = run.stage_seconds.get("build", 0.0) + seconds["build"]
         run.runner = _runner(data["model"], run.base_params, run.chunk_steps)
         run.state = simulate.complete_state(data["model"], jax.tree_util.tree_map(jnp.asarray, data["state"]))
+        if run.records and not math.isfinite(run.records[0].barrier_sag):  # records from before barrier_sag
+            level = run._barrier_level()
+            run.records = [dataclasses.replace(r, barrier_sag=level - float(np.min(r.barrier_y))) for r in run.records]
         if data["opened"]:
             run.draw_params = run._draw_params()
         return run

@@ -7,7 +7,9 @@ folder DIR holds (SI units; masses per the disks' thickness t):
   drawn_particles,alive_particles,filled_particles`` (the contract
   :mod:`calibration.results` reads), then ``draw_mass,filled_mass,
   remaining_mass,flow_rate,hangups,hangup_mass,barrier_sag,cavity_area,cavity_label``
-  (hangups: hang-ups cleared so far, hangup_mass: the mass they pulled out).
+  (hangups: hang-ups cleared so far, hangup_mass: the mass they pulled out;
+  barrier_sag: how far the lowest point of the barrier's centre line lies
+  below the barrier's mean height at the start of the draw [m]).
 - ``column_boundary.csv``: ``draw,height,x_left,x_right``, the draw column's
   boundary after each draw (height from the drawpoint level, x from its axis,
   NaN where the column has no disk at that height).
@@ -174,7 +176,7 @@ def write_tables(run: drawlib.DrawRun, out: Path) -> None:
     write_atomic(out / "draws.csv", _csv(
         [(r.draw, r.time, r.accumulated_mass, r.column_height, r.drawn_particles, r.alive_particles,
           r.filled_particles, r.draw_mass, r.filled_mass, r.remaining_mass, r.flow_rate, r.hangups,
-          r.hangup_mass, r.gaussian.amplitude, r.cavity.area, r.cavity.label) for r in recs], DRAWS_COLUMNS))
+          r.hangup_mass, r.barrier_sag, r.cavity.area, r.cavity.label) for r in recs], DRAWS_COLUMNS))
     rows = []
     for r in recs:
         b = r.boundary
@@ -475,7 +477,7 @@ def write_report(run: drawlib.DrawRun, out: Path, summary: dict) -> str:
         flowed = max(r.draw_mass - (r.hangup_mass - cleared_before), 0.0)
         cleared_before = r.hangup_mass
         lines.append(f"| {r.draw} | {r.draw_mass:.1f} | {flowed:.1f} | {r.accumulated_mass:.1f} | "
-                     f"{r.column_height:.3f} | {g.amplitude:.3f} | {_fmt(g.r_squared, '.3f')} | {bottom} | "
+                     f"{r.column_height:.3f} | {_fmt(r.barrier_sag, '.3f')} | {_fmt(g.r_squared, '.3f')} | {bottom} | "
                      f"{c.area * 1e4:.1f} | {c.label} |")
     lines.append("")
     lines += ["## Findings of section 3, in this run", ""] + _findings(run, cmp)
@@ -510,10 +512,11 @@ def _findings(run, cmp) -> list[str]:
                    f"{len(recs)} draws.")
     sag = [r for r in recs if r.gaussian.sagging]
     if sag:
-        best = max(sag, key=lambda r: r.gaussian.amplitude)
+        best = max(sag, key=lambda r: r.barrier_sag if math.isfinite(r.barrier_sag) else -math.inf)
         r2 = [r.gaussian.r_squared for r in sag if math.isfinite(r.gaussian.r_squared)]
-        out.append(f"- Barrier: sags from draw {sag[0].draw}; at the end the sag is {recs[-1].gaussian.amplitude:.3f} m "
-                   f"(largest {best.gaussian.amplitude:.3f} m), the Gaussian fits the whole with R² "
+        out.append(f"- Barrier: sags from draw {sag[0].draw}; at the end its lowest point is "
+                   f"{_fmt(recs[-1].barrier_sag, '.3f')} m below its level at the start of the draw (largest "
+                   f"{_fmt(best.barrier_sag, '.3f')} m), the Gaussian fits the whole with R² "
                    f"{min(r2):.3f}-{max(r2):.3f} (paper: Gaussian on the whole).")
         valid = [r for r in sag if r.parabola.valid and math.isfinite(r.parabola.r_squared)
                  and math.isfinite(r.parabola.gaussian_r_squared)]

@@ -171,7 +171,7 @@ def test_resume_ends_with_the_same_results(tiny):
     assert len(resumed.records) == len(run.records)
     for a, b in zip(run.records, resumed.records):
         for name in ("draw", "time", "draw_mass", "accumulated_mass", "column_height", "drawn_particles",
-                     "alive_particles", "filled_particles", "filled_mass", "remaining_mass", "steps"):
+                     "alive_particles", "filled_particles", "filled_mass", "remaining_mass", "steps", "barrier_sag"):
             assert getattr(a, name) == getattr(b, name), name
         np.testing.assert_array_equal(a.barrier_y, b.barrier_y)
         assert a.cavity.area == b.cavity.area
@@ -181,10 +181,20 @@ def test_resume_ends_with_the_same_results(tiny):
         np.testing.assert_array_equal(np.asarray(getattr(run.state, name)), np.asarray(getattr(resumed.state, name)))
 
 
+def test_a_checkpoint_from_before_the_measured_sag_gets_it_on_restore(tiny):
+    import dataclasses
+
+    run, seen = tiny
+    data = pickle.loads(seen["after_1"])
+    data["host"]["records"] = [dataclasses.replace(r, barrier_sag=math.nan) for r in data["host"]["records"]]
+    restored = draw.DrawRun.restore(data)
+    assert restored.records[0].barrier_sag == pytest.approx(run.records[0].barrier_sag, abs=1e-12)
+
+
 def test_results_folder_follows_the_calibration_contract(tiny, tmp_path):
     from calibration import results
 
-    run, _ = tiny
+    run, seen = tiny
     drawio.prepare_folder(tmp_path, resume=False)
     drawio.save_checkpoint(run, tmp_path)
     summary = drawio.write_all(run, tmp_path, extra={"wall_seconds": 1.0})
@@ -209,6 +219,15 @@ def test_results_folder_follows_the_calibration_contract(tiny, tmp_path):
     assert saved["steps"] == summary["steps"] == run.steps
     report = (tmp_path / "report.md").read_text()
     assert "1403" in report and "2228" in report
+    # The sag is measured from the barrier's level when the draw began, not
+    # taken from the Gaussian fit (whose amplitude extrapolates).
+    _, ready_pos, _, _ = seen["ready"]
+    level = ready_pos[run.layout.barrier_slots, 1].mean()
+    with open(tmp_path / "draws.csv") as handle:
+        sags = [float(row["barrier_sag"]) for row in csv.DictReader(handle)]
+    for r, sag in zip(run.records, sags):
+        assert r.barrier_sag == pytest.approx(level - r.barrier_y.min(), abs=1e-6)
+        assert sag == pytest.approx(r.barrier_sag, rel=1e-12)
     cleared = np.diff([0.0] + [r.hangup_mass for r in run.records])
     for r, c in zip(run.records, cleared):  # each draw's mass, then the part that flowed by itself
         assert f"\n| {r.draw} | {r.draw_mass:.1f} | {max(r.draw_mass - c, 0.0):.1f} | {r.accumulated_mass:.1f} |" in report
