@@ -351,7 +351,8 @@ def write_figures(run: drawlib.DrawRun, out: Path, *, gif: bool = True) -> list[
         if run.setup.name == "paper":
             table = _table_6()
             reference = (table.accumulated_mass, table.column_height / 100.0)
-        save(plots.plot_column_height(masses, heights, reference=reference, demarcation=top_mass),
+        save(plots.plot_column_height(masses, heights, reference=reference, reference_label="paper, Table 6",
+                                      demarcation=top_mass),
              "fig09_column_height.png")
         init = _initial_barrier(run)
         profiles = ([init] if init is not None else []) + [(r.barrier_x, r.barrier_y) for r in chosen]

@@ -276,13 +276,14 @@ def plot_column_boundaries(boundaries: Sequence[analysis.ColumnBoundary], *,
 
 
 def plot_column_height(mass, height, *, reference: tuple | None = None,
-                       fit=None, fit_label: str = "eq. (4)",
+                       reference_label: str = "reference", fit=None, fit_label: str = "eq. (4)",
                        demarcation: float | None = None) -> Figure:
     """Draw-column height against accumulated mass drawn (Figures 8 and 9).
 
     mass: [k] accumulated mass drawn [kg]; height: [k] [m].
     reference: (mass [kg], height [m]) to set beside it, e.g. the paper's
-    Table 6 (``calibration.data.TABLE_6``, heights converted to m). fit: a
+    Table 6 (``calibration.data.TABLE_6``, heights converted to m), labelled
+    ``reference_label``. fit: a
     callable height(mass), e.g. a fitted eq. (4), drawn as a curve labelled
     ``fit_label``. demarcation: a mass [kg] marked by a vertical line (the paper's
     1403 kg, where the column reaches the top).
@@ -297,7 +298,7 @@ def plot_column_height(mass, height, *, reference: tuple | None = None,
         rm, rh = (np.asarray(v, dtype=float) for v in reference)
         if rm.shape != rh.shape:
             raise ValueError("reference mass and height must have equal shapes")
-        ax.plot(rm, rh, "s", mfc="none", color="black", label="reference")
+        ax.plot(rm, rh, "s", mfc="none", color="black", label=reference_label)
     if fit is not None:
         top = max(m.max(), rm.max() if reference is not None else 0.0)
         mm = np.linspace(0.0, top, 200)

@@ -110,11 +110,12 @@ def test_column_height(tmp_path):
     mass, height = TABLE_6.accumulated_mass, 0.01 * TABLE_6.column_height
     fit = castro.fit_table_6()
     m = mass[::3]
-    fig = plots.plot_column_height(m, height[::3], reference=(mass, height),
+    fig = plots.plot_column_height(m, height[::3], reference=(mass, height), reference_label="paper, Table 6",
                                    fit=lambda mm: 0.01 * castro.column_height(fit.params, mm),
                                    demarcation=1403)
     (ax,) = fig.axes
     assert len(ax.lines) == 4      # run, reference, fit, demarcation
+    assert "paper, Table 6" in [t.get_text() for t in ax.get_legend().get_texts()]
     assert len(ax.lines[0].get_xdata()) == len(m)
     saved_png(fig, tmp_path, "height")
     assert len(plots.plot_column_height([1.0], [0.1]).axes[0].lines) == 1
