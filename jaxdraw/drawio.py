@@ -84,6 +84,12 @@ PAPER_MODEL_HEIGHT = 1.28  # m
 CAVITY_MIN_DISKS = 4
 
 
+def _counted_cavities(run) -> list:
+    """The records whose cavity the report and Figure 11 count (CAVITY_MIN_DISKS)."""
+    least = CAVITY_MIN_DISKS * math.pi * run.setup.ore_radius**2
+    return [r for r in run.records if r.cavity.n_regions and r.cavity.area >= least]
+
+
 # --------------------------------------------------------------------------
 # Files
 
@@ -361,7 +367,7 @@ def write_figures(run: drawlib.DrawRun, out: Path, *, gif: bool = True) -> list[
         blabels = (["before the draw"] if init is not None else []) + [f"draw {r.draw}" for r in chosen]
         save(plots.plot_barrier_profiles(profiles, fits=fits, parabolas=parabolas, labels=blabels),
              "fig10_barrier.png")
-        with_cavity = [r for r in recs if r.cavity.n_regions]
+        with_cavity = _counted_cavities(run)
         shown = [with_cavity[i] for i in _pick(len(with_cavity), 4)] if with_cavity else [recs[-1]]
         save(plots.plot_cavity([r.cavity for r in shown], labels=[f"draw {r.draw}" for r in shown], ncols=2),
              "fig11_cavity.png")
@@ -528,8 +534,8 @@ def _findings(run, cmp) -> list[str]:
                        " (paper: the bottom is analogous to a parabola, particularly late).")
     else:
         out.append("- Barrier: no sag beyond one particle radius.")
+    cav = _counted_cavities(run)
     least = CAVITY_MIN_DISKS * math.pi * run.setup.ore_radius**2
-    cav = [r for r in recs if r.cavity.area >= least]
     if cav:
         labels = [r.cavity.label for r in cav]
         out.append(f"- Cavity (counted from {CAVITY_MIN_DISKS} disks' area, {least * 1e4:.1f} cm²; smaller "
