@@ -240,7 +240,8 @@ class DrawRecord:
     point of the barrier's centre line lies below the barrier's mean height at
     the start of the draw (measured, unlike the Gaussian fit's amplitude,
     which extrapolates where the profile does not flatten out within the
-    barrier).
+    barrier); flowed_mass [kg]: the part of draw_mass that flowed out by
+    itself (not pulled out by hang-up clearing), the mass the end rule reads.
     """
 
     draw: int
@@ -265,7 +266,10 @@ class DrawRecord:
     cavity: analysis.Cavity
     steps: int
     flow_rate: float
-    barrier_sag: float = math.nan  # a default, so that records pickled before it existed still load
+    # Defaults, so that records pickled before these existed still load
+    # (DrawRun.restore fills them in).
+    barrier_sag: float = math.nan
+    flowed_mass: float = math.nan
 
 
 # --------------------------------------------------------------------------
@@ -631,7 +635,7 @@ class DrawRun:
                 self._fill()
             if (k + 1) % every == 0 and (k + 1) // every <= s.snapshots_per_draw:
                 self._snapshot(number, f"draw {number}")
-        record = self._analyse(number, mass)
+        record = self._analyse(number, mass, flowed)
         self.records.append(record)
         self.stopped = end_reason(s, number, flowed, cleared, record.barrier_drawn)
         self.stage_seconds["draw"] = self.stage_seconds.get("draw", 0.0) + _time.perf_counter() - t0
@@ -644,7 +648,7 @@ class DrawRun:
 
     # ------------------------------------------------------------ analyses
 
-    def _analyse(self, number: int, draw_mass: float) -> DrawRecord:
+    def _analyse(self, number: int, draw_mass: float, flowed_mass: float) -> DrawRecord:
         s = self.setup
         p = self.particles
         alive, pos, rad, mat = self._host()
@@ -688,6 +692,7 @@ class DrawRun:
             steps=self.steps,
             flow_rate=draw_mass / s.draw_interval,
             barrier_sag=self._barrier_level() - float(np.min(prof.y)) if len(prof.y) else math.nan,
+            flowed_mass=flowed_mass,
         )
 
     def _barrier_level(self) -> float:
@@ -719,9 +724,7 @@ class DrawRun:
         run.stage_seconds["build"] = run.stage_seconds.get("build", 0.0) + seconds["build"]
         run.runner = _runner(data["model"], run.base_params, run.chunk_steps)
         run.state = simulate.complete_state(data["model"], jax.tree_util.tree_map(jnp.asarray, data["state"]))
-        if run.records and not math.isfinite(run.records[0].barrier_sag):  # records from before barrier_sag
-            level = run._barrier_level()
-            run.records = [dataclasses.replace(r, barrier_sag=level - float(np.min(r.barrier_y))) for r in run.records]
+        run.records = _complete_records(run.records, run._barrier_level())
         if data["opened"]:
             run.draw_params = run._draw_params()
         return run
@@ -733,6 +736,7 @@ class DrawRun:
         s = self.setup
         o = s.outline
         _dc = dataclasses
+        engine = self.engine_totals()
         return dict(
             scene=s.name,
             model_height=o.ore_height,
@@ -762,10 +766,29 @@ class DrawRun:
             stages=self.stage_info,
             stage_seconds=self.stage_seconds,
             wall_seconds=sum(v for k, v in self.stage_seconds.items() if k != "wall"),
-            **{("buffer_regrowths" if k == "regrowths" else k): v for k, v in self.engine_totals().items()},
+            compile_seconds=engine["compile_seconds"],
+            run_seconds=engine["run_seconds"],
+            buffer_regrowths=engine["regrowths"],
             hangups=self.hangups,
             hangup_mass=self.hangup_mass,
         )
+
+
+def _complete_records(records: list, barrier_level: float) -> list:
+    """Records of a checkpoint written before DrawRecord had barrier_sag and
+    flowed_mass, with both filled in: the sag from the stored profile, the
+    flowed mass as the draw's mass less the growth of the accumulated
+    hang-up mass (a difference of sums, so its rounding is clipped at 0)."""
+    out, cleared_before = [], 0.0
+    for r in records:
+        changes = {}
+        if not math.isfinite(r.barrier_sag) and len(r.barrier_y):
+            changes["barrier_sag"] = barrier_level - float(np.min(r.barrier_y))
+        if not math.isfinite(r.flowed_mass):
+            changes["flowed_mass"] = max(r.draw_mass - (r.hangup_mass - cleared_before), 0.0)
+        cleared_before = r.hangup_mass
+        out.append(dataclasses.replace(r, **changes) if changes else r)
+    return out
 
 
 def _runner(model, params, chunk_steps: int) -> simulate.Runner:

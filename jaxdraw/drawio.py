@@ -84,9 +84,14 @@ PAPER_MODEL_HEIGHT = 1.28  # m
 CAVITY_MIN_DISKS = 4
 
 
+def _least_cavity_area(run) -> float:
+    """The smallest cavity the report and Figure 11 count [m^2]: CAVITY_MIN_DISKS ore disks' area."""
+    return CAVITY_MIN_DISKS * math.pi * run.setup.ore_radius**2
+
+
 def _counted_cavities(run) -> list:
-    """The records whose cavity the report and Figure 11 count (CAVITY_MIN_DISKS)."""
-    least = CAVITY_MIN_DISKS * math.pi * run.setup.ore_radius**2
+    """The records whose cavity the report and Figure 11 count."""
+    least = _least_cavity_area(run)
     return [r for r in run.records if r.cavity.n_regions and r.cavity.area >= least]
 
 
@@ -476,14 +481,10 @@ def write_report(run: drawlib.DrawRun, out: Path, summary: dict) -> str:
               "| draw | mass (kg) | of it by flow (kg) | accumulated (kg) | column height (m) | barrier sag (m) | "
               "Gaussian R² | bottom: parabola R² / Gaussian R² | cavity (cm²) | cavity shape |",
               "|---:|---:|---:|---:|---:|---:|---:|---|---:|---|"]
-    cleared_before = 0.0
     for r in recs:
         g, q, c = r.gaussian, r.parabola, r.cavity
         bottom = f"{_fmt(q.r_squared, '.3f')} / {_fmt(q.gaussian_r_squared, '.3f')}" if q.valid else "—"
-        # Not pulled out by hang-up clearing; a difference of sums, so clip its rounding below 0.
-        flowed = max(r.draw_mass - (r.hangup_mass - cleared_before), 0.0)
-        cleared_before = r.hangup_mass
-        lines.append(f"| {r.draw} | {r.draw_mass:.1f} | {flowed:.1f} | {r.accumulated_mass:.1f} | "
+        lines.append(f"| {r.draw} | {r.draw_mass:.1f} | {r.flowed_mass:.1f} | {r.accumulated_mass:.1f} | "
                      f"{r.column_height:.3f} | {_fmt(r.barrier_sag, '.3f')} | {_fmt(g.r_squared, '.3f')} | {bottom} | "
                      f"{c.area * 1e4:.1f} | {c.label} |")
     lines.append("")
@@ -535,7 +536,7 @@ def _findings(run, cmp) -> list[str]:
     else:
         out.append("- Barrier: no sag beyond one particle radius.")
     cav = _counted_cavities(run)
-    least = CAVITY_MIN_DISKS * math.pi * run.setup.ore_radius**2
+    least = _least_cavity_area(run)
     if cav:
         labels = [r.cavity.label for r in cav]
         out.append(f"- Cavity (counted from {CAVITY_MIN_DISKS} disks' area, {least * 1e4:.1f} cm²; smaller "

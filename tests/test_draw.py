@@ -181,14 +181,17 @@ def test_resume_ends_with_the_same_results(tiny):
         np.testing.assert_array_equal(np.asarray(getattr(run.state, name)), np.asarray(getattr(resumed.state, name)))
 
 
-def test_a_checkpoint_from_before_the_measured_sag_gets_it_on_restore(tiny):
+def test_a_checkpoint_from_before_the_measured_sag_and_flow_gets_them_on_restore(tiny):
     import dataclasses
 
     run, seen = tiny
     data = pickle.loads(seen["after_1"])
-    data["host"]["records"] = [dataclasses.replace(r, barrier_sag=math.nan) for r in data["host"]["records"]]
+    data["host"]["records"] = [dataclasses.replace(r, barrier_sag=math.nan, flowed_mass=math.nan)
+                               for r in data["host"]["records"]]
     restored = draw.DrawRun.restore(data)
     assert restored.records[0].barrier_sag == pytest.approx(run.records[0].barrier_sag, abs=1e-12)
+    assert restored.records[0].flowed_mass == pytest.approx(run.records[0].flowed_mass, abs=1e-9)
+    assert run.records[0].flowed_mass <= run.records[0].draw_mass
 
 
 def test_results_folder_follows_the_calibration_contract(tiny, tmp_path):
