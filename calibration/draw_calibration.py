@@ -16,7 +16,7 @@ import math
 from pathlib import Path
 from typing import Optional, Sequence, Union
 
-from calibration import draw_fit, draw_objectives, draw_params, ensemble
+from calibration import draw_fit, draw_objectives, draw_params, ensemble, executors
 from calibration.lm import CalibrationInputError
 from jaxdraw.draw import scenes
 from jaxdraw.draw.geometry import ModelOutline
@@ -74,12 +74,12 @@ def setup_from_json(path, base: DrawSetup) -> DrawSetup:
         raise CalibrationInputError(f"{path}: {err}") from None
 
 
-def _twin(truth: dict, base: DrawSetup, changes: dict, seeds: Sequence[int], out: Path, workers, scheduler,
+def _twin(truth: dict, base: DrawSetup, changes: dict, seeds: Sequence[int], out: Path, runner: dict,
           on_progress, kinds: Sequence[str]) -> list:
     for name in truth:
         draw_params.parameter(name, base)  # a name the data can be made at
     members = [ensemble.Member(base, {**changes, **truth}, s + TWIN_SEED_OFFSET) for s in seeds]
-    records = ensemble.run_ensemble(members, out, workers=workers, scheduler=scheduler, on_progress=on_progress)
+    records = ensemble.run_ensemble(members, out, on_progress=on_progress, **runner)
     failed = [r for r in records if r["status"] not in ("done", "cached")]
     if failed:
         raise CalibrationInputError(f"the twin's member at seed {failed[0]['seed']} failed: {failed[0]['error']}")
@@ -101,7 +101,24 @@ def calibrate(scene: Union[str, DrawSetup], fit: Sequence[str], against: str, ou
     (:data:`calibration.draw_objectives.TWIN_KINDS`; default what the fitted
     names move, :func:`calibration.draw_objectives.twin_kinds`). The rest as
     :func:`calibration.draw_fit.fit_lm` and :func:`calibration.draw_fit.sweep` take them.
+    Without a scheduler, every ensemble of the fit (the twin's data, each
+    point the method asks for) runs on one pool of ``workers`` processes
+    (default one per core), started once.
     """
+    if scheduler is not None:
+        return _calibrate(scene, fit, against, out, dict(scheduler=scheduler, workers=workers), method=method,
+                          seeds=seeds, max_draws=max_draws, bounds=bounds, start=start, targets=targets,
+                          points=points, step=step, iterations=iterations, on_progress=on_progress)
+    if workers is not None and not (isinstance(workers, int) and workers >= 1):
+        raise CalibrationInputError(f"workers must be a positive integer, got {workers!r}")
+    with executors.LocalPool(workers or executors.cores()) as pool:
+        return _calibrate(scene, fit, against, out, dict(pool=pool), method=method, seeds=seeds,
+                          max_draws=max_draws, bounds=bounds, start=start, targets=targets, points=points,
+                          step=step, iterations=iterations, on_progress=on_progress)
+
+
+def _calibrate(scene, fit, against, out, runner: dict, *, method, seeds, max_draws, bounds, start, targets,
+               points, step, iterations, on_progress):
     if method not in METHODS:
         raise CalibrationInputError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     if method == "gradient":
@@ -123,13 +140,14 @@ def calibrate(scene: Union[str, DrawSetup], fit: Sequence[str], against: str, ou
         if stray:
             raise CalibrationInputError(f"a twin experiment compares {', '.join(draw_objectives.TWIN_KINDS)}; "
                                         f"got {', '.join(stray)}")
-        chosen = _twin(parse_twin(against), base, changes, seeds, members, workers, scheduler, on_progress, kinds)
+        chosen = _twin(parse_twin(against), base, changes, seeds, members, runner, on_progress, kinds)
     else:
         if targets:
             raise CalibrationInputError("--targets picks among the paper's tables; a CSV file is one target")
         chosen = draw_objectives.csv_targets(against, base)
     problem = draw_fit.Problem(base, tuple(params), tuple(chosen), tuple(seeds), members,
-                               tuple(changes.items()), workers, scheduler)
+                               tuple(changes.items()), runner.get("workers"), runner.get("scheduler"),
+                               runner.get("pool"))
     if method == "sweep":
         return draw_fit.sweep(problem, points, on_progress=on_progress), problem
     start = dict(start or {})

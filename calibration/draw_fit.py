@@ -68,7 +68,7 @@ GRADIENT_UNUSABLE = (
 class Problem:
     """What to fit. scene: 'quick', 'paper' or a DrawSetup; changes: fixed changes
     of every member (max_draws, say); parameters, targets; seeds: of every point;
-    out: the members' folder; workers / scheduler: as run_ensemble takes them."""
+    out: the members' folder; workers / scheduler / pool: as run_ensemble takes them."""
 
     scene: Union[str, DrawSetup]
     parameters: tuple
@@ -78,6 +78,7 @@ class Problem:
     changes: tuple = ()
     workers: Optional[int] = None
     scheduler: object = None
+    pool: object = None
 
     @property
     def names(self) -> list[str]:
@@ -153,7 +154,7 @@ class Evaluator:
             if self.on_progress is not None:
                 self.on_progress(info)
 
-        recs = ensemble.run_ensemble(members, pb.out, workers=pb.workers, scheduler=pb.scheduler,
+        recs = ensemble.run_ensemble(members, pb.out, workers=pb.workers, scheduler=pb.scheduler, pool=pb.pool,
                                      on_progress=progress)
         self.workers = max(self.workers, seen.get("workers", 0), 1 if pb.scheduler is None else 0)
         self.evaluations += 1

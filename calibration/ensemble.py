@@ -332,14 +332,17 @@ def _failed_run(job, err: BaseException) -> dict:
 
 def run_ensemble(members: Sequence[Member], out: Path, workers: Optional[int] = None,
                  scheduler=None, on_progress: Optional[Callable[[dict], None]] = None, *,
-                 figures: bool = False, cache: bool = True) -> list[dict]:
+                 figures: bool = False, cache: bool = True, pool: Optional[executors.LocalPool] = None) -> list[dict]:
     """Run every member, each in its own folder ``out/member-<key>/``; returns their records in order.
 
     workers: processes of the local pool (default one per core, at most one
       per member to run). scheduler: a Dask scheduler's address
       ('tcp://HOST:PORT'), a cluster object (a dask-jobqueue SLURMCluster,
       a LocalCluster) or a ``dask.distributed.Client``; the members then run
-      on its workers, which must see ``out``. The two are exclusive.
+      on its workers, which must see ``out``. pool: an open
+      :class:`calibration.executors.LocalPool`, whose processes (and what
+      they compiled) outlive this call: a calibration's ensembles share one.
+      The three are exclusive.
     on_progress(info): after the cache is read and after each member, with
       total, done (of which cached), failed, running, waiting,
       elapsed_seconds, seconds_left (None until a member has run) and last
@@ -358,6 +361,8 @@ def run_ensemble(members: Sequence[Member], out: Path, workers: Optional[int] = 
     """
     if scheduler is not None and workers is not None:
         raise ValueError("workers sizes the local pool; a Dask cluster has its own workers: give one of the two")
+    if pool is not None and (scheduler is not None or workers is not None):
+        raise ValueError("a pool has its own workers: give the pool, workers or a scheduler, one of the three")
     if workers is not None and not (isinstance(workers, int) and workers >= 1):
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
     out = Path(out)
@@ -404,6 +409,8 @@ def run_ensemble(members: Sequence[Member], out: Path, workers: Optional[int] = 
 
     if not todo:
         started(0)
+    elif pool is not None:
+        pool.run(_run, todo, done, started)
     elif scheduler is None:
         executors.run_local(_run, todo, done, started, workers=min(workers or executors.cores(), len(todo)))
     else:

@@ -6,12 +6,13 @@ serves the rest.
 """
 
 import math
+import os
 from pathlib import Path
 
 import pytest
 from conftest import strict_json
 
-from calibration import cli, ensemble
+from calibration import cli, ensemble, executors
 from calibration.ensemble import Member, MemberError
 from conftest import tiny_setup as shared_tiny_setup
 from jaxdraw.draw import scenes
@@ -155,6 +156,45 @@ def test_a_rerun_runs_no_finished_member(pool):
     assert [r["status"] for r in again] == ["cached"] * 4
     assert [r["results"] for r in again[:3]] == [r["results"] for r in records[:3]]
     assert {r["folder"]: (Path(r["folder"]) / ensemble.MEMBER_FILE).stat().st_mtime_ns for r in again[:3]} == stamps
+
+
+# ---------------------------------------------------------------- a pool kept across ensembles
+
+
+def _pids(pool, jobs):
+    got, workers = {}, []
+    pool.run(os.getpid, {i: () for i in range(jobs)}, lambda i, r, e: got.__setitem__(i, (r, e)), workers.append)
+    assert sorted(got) == list(range(jobs)) and all(e is None for _, e in got.values())
+    return {r for r, _ in got.values()}, workers
+
+
+def test_a_local_pool_keeps_its_processes_across_runs():
+    with executors.LocalPool(2) as pool:
+        (first, n1), (second, n2) = _pids(pool, 6), _pids(pool, 1)
+    assert n1 == [2] and n2 == [1]  # started() is told the processes the jobs can use
+    assert os.getpid() not in first
+    assert len(first | second) <= 2  # no third process: the second run used the first one's
+    # A closed pool starts anew when given jobs again.
+    pool2 = executors.LocalPool(1)
+    again, _ = _pids(pool2, 1)
+    pool2.close()
+    assert again.isdisjoint(first | second)
+
+
+def test_a_pool_whose_process_dies_fails_its_jobs_and_recovers():
+    errors = {}
+    with executors.LocalPool(1) as pool:
+        pool.run(os._exit, {0: (3,)}, lambda i, r, e: errors.__setitem__(i, e), lambda n: None)
+        after, _ = _pids(pool, 2)
+    assert type(errors[0]).__name__ == "BrokenProcessPool"
+    assert len(after) == 1
+
+
+def test_a_pool_excludes_workers_and_scheduler(tmp_path):
+    with pytest.raises(ValueError, match="one of the three"):
+        ensemble.run_ensemble(GOOD[:1], tmp_path, workers=1, pool=executors.LocalPool(1))
+    with pytest.raises(ValueError, match="positive integer"):
+        executors.LocalPool(0)
 
 
 # ---------------------------------------------------------------- Dask
