@@ -7,9 +7,12 @@ barrier's sag, which the modulus moves, grows from draw 4 on; see
 docs/calibrate_draw.md). Prints and writes (--out, JSON) each method's
 parameters, standard errors, simulations and wall time, whether the truth
 lies within two standard errors, and the load average before and after. The
-members go to FOLDER/members, so a rerun reruns nothing.
+members go to FOLDER/members, so a rerun reruns nothing. --setup changes the
+scene as `calibrate draw --setup` does (benchmarks/shallow_tiny.json: the
+test suite's shallow tiny draw, members of seconds).
 
-    python benchmarks/calibrate_draw.py [--folder DIR] [--max-draws 8] [--workers 2]
+    python benchmarks/calibrate_draw.py [--folder DIR] [--scene quick] [--setup FILE.json]
+        [--max-draws 8] [--workers 2]
         [--fit bond_modulus] [--truth bond_modulus=2e7] [--start bond_modulus=2e6]
         [--bounds bond_modulus=1e5:1e9] [--step 0.125] [--targets barrier_sag]
         [--points 5] [--methods lm,sweep] [--out docs/calibrate_draw_results.json]
@@ -35,6 +38,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--folder", default="/tmp/calibrate_draw_bench")
     ap.add_argument("--scene", default="quick")
+    ap.add_argument("--setup", default=None, help="a JSON file of setup changes, as calibrate draw --setup")
     ap.add_argument("--max-draws", type=int, default=8)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seeds", default="0,1")
@@ -60,14 +64,21 @@ def main():
     out = dict(scene=args.scene, max_draws=args.max_draws, workers=args.workers, seeds=seeds, truth=truth,
                start=_pairs(args.start), bounds=bounds, load_before=os.getloadavg(), started=time.strftime("%Y-%m-%d %H:%M:%S %Z"),
                methods={})
+    scene = args.scene
+    if args.setup:
+        from jaxdraw.draw import scenes
+
+        scene = draw_calibration.setup_from_json(args.setup, scenes.setup(args.scene))
+        out["setup"] = args.setup
     for method in args.methods.split(","):
         t0 = time.perf_counter()
         result, problem = draw_calibration.calibrate(
-            args.scene, fit, against, Path(args.folder), method=method, seeds=seeds,
+            scene, fit, against, Path(args.folder), method=method, seeds=seeds,
             max_draws=args.max_draws, bounds=bounds, start=_pairs(args.start), workers=args.workers,
             points=args.points, iterations=args.iterations, step=args.step,
             targets=args.targets.split(",") if args.targets else None)
         rec = result.record()
+        rec.pop("correlation", None) if len(fit) == 1 else None
         rec["total_seconds"] = time.perf_counter() - t0  # the twin's data included
         log10 = rec["stderr_log10"]
         rec["truth_within_2_stderr"] = {

@@ -400,7 +400,7 @@ def _draw(args) -> int:
         print(f"calibrate: stopped; the members that finished are in {out / 'members'}: the same command "
               "goes on from there", file=sys.stderr)
         return EXIT_INTERRUPTED
-    record = fit.record()
+    record = dict(fit.record(), misfit=draw_report.misfit(fit, problem))
     files.write_atomic(out / "fit.json", json_text(record))
     files.write_atomic(out / "history.csv", draw_report.history_csv(fit, problem))
     files.write_atomic(out / "report.md", draw_report.report_text(fit, problem, args.against))

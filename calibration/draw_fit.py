@@ -96,7 +96,8 @@ class DrawFit:
     iterations, simulations (distinct members it needed),
     wall_seconds, workers, chi2 and dof at the best point, status (words),
     fitted [K] (mean over seeds at the best point) beside reference [K] and
-    sigma [K], hangup_share (mass hang-up clearing pulled out over the mass
+    sigma [K], start_fitted [K] (lm: the mean over seeds at the start
+    point, for the misfit before and after), hangup_share (mass hang-up clearing pulled out over the mass
     drawn, mean over the best point's seeds), history (one row per member),
     grid (sweep: internal coordinates [P, n] and chi2 [P])."""
 
@@ -119,6 +120,7 @@ class DrawFit:
     grid: Optional[dict] = None
     converged: bool = True
     stderr_log10: dict = dataclasses.field(default_factory=dict)
+    start_fitted: Optional[np.ndarray] = None  # lm: the seeds' mean at the start, beside ``fitted``
 
     def record(self) -> dict:
         """fit.json's content."""
@@ -290,6 +292,7 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
     result = jax.jit(solve)(jnp.asarray(u0), None, jnp.zeros(K))
     u = np.asarray(result.params)
     r, J, u, centre = cache[tuple(np.round(u, 12))]
+    start_centre = cache[tuple(np.round(u0, 12))][3]
     chi2, dof = float(np.sum(r**2)), K - n
     cov = _covariance(J, chi2, dof)
     stderr, corr, log10 = _external_stderr(pars, u, cov)
@@ -297,7 +300,7 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
     return DrawFit("lm", {p.name: p.external(x) for p, x in zip(pars, u)}, stderr, corr, int(result.iterations),
                    len(ev.keys), time.perf_counter() - t0, ev.workers, chi2, dof, status, centre, ref,
                    state["sigma"], ev.hangup_share(u), ev.history, converged=bool(result.converged),
-                   stderr_log10=log10)
+                   stderr_log10=log10, start_fitted=start_centre)
 
 
 def sweep(problem: Problem, points: int = 5, *, on_progress=None) -> DrawFit:

@@ -14,7 +14,7 @@ import numpy as np
 
 from calibration.draw_fit import DrawFit, Problem
 
-__all__ = ["history_csv", "report_text", "curve_figure", "surface_figure"]
+__all__ = ["history_csv", "misfit", "report_text", "curve_figure", "surface_figure"]
 
 UNITS = {"height": ("kg", "m"), "relative_height": ("m / M_top", "h / H"), "draw_mass": ("draw", "kg"),
          "top_mass": ("", "kg"), "boundary": ("height [m]", "half-width [m]"),
@@ -35,6 +35,22 @@ def history_csv(fit: DrawFit, problem: Problem) -> str:
 
 def _g(v) -> str:
     return "—" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.4g}"
+
+
+def misfit(fit: DrawFit, problem: Problem) -> list[dict]:
+    """Per target: its label, units and the root mean square of (mean over seeds - reference) at the
+    fit (``fitted``) and, for the LM, at its start (``start``, else None), in the target's units."""
+    out, k = [], 0
+    for t in problem.targets:
+        m = t.value.size
+
+        def rms(v):
+            return float(np.sqrt(np.mean((v[k:k + m] - t.value) ** 2)))
+
+        out.append(dict(target=t.label or t.kind, kind=t.kind, units=UNITS[t.kind][1], fitted=rms(fit.fitted),
+                        start=None if fit.start_fitted is None else rms(fit.start_fitted)))
+        k += m
+    return out
 
 
 def report_text(fit: DrawFit, problem: Problem, against: str) -> str:
@@ -64,12 +80,19 @@ def report_text(fit: DrawFit, problem: Problem, against: str) -> str:
     share = fit.hangup_share
     lines += ["", f"Hang-up clearing pulled out {_g(100 * share)} % of the mass drawn at the fitted parameters "
               "(mean over the seeds)" + (": the fit needs none of it." if share == 0 else ".")]
-    lines += ["", "| target | x | reference | fitted | sigma |", "|---|---|---|---|---|"]
+    lines += ["", "Root mean square misfit (mean over the seeds against the reference), per target:", "",
+              "| target | units | at the start | at the fit |", "|---|---|---|---|"]
+    for m in misfit(fit, problem):
+        lines.append(f"| {m['target']} | {m['units']} | {_g(m['start'])} | {_g(m['fitted'])} |")
+    start = fit.start_fitted is not None
+    lines += ["", "| target | x | reference | " + ("start | " if start else "") + "fitted | sigma |",
+              "|---|---|---|---|---|" + ("---|" if start else "")]
     k = 0
     for t in problem.targets:
         for x, v in zip(t.x, t.value):
-            lines.append(f"| {t.label or t.kind} | {_g(float(x))} | {_g(float(v))} | {_g(float(fit.fitted[k]))} | "
-                         f"{_g(float(fit.sigma[k]))} |")
+            lines.append(f"| {t.label or t.kind} | {_g(float(x))} | {_g(float(v))} | "
+                         + (f"{_g(float(fit.start_fitted[k]))} | " if start else "")
+                         + f"{_g(float(fit.fitted[k]))} | {_g(float(fit.sigma[k]))} |")
             k += 1
     return "\n".join(lines) + "\n"
 
@@ -85,6 +108,8 @@ def curve_figure(fit: DrawFit, problem: Problem):
         ax = fig.add_subplot(1, n, i + 1)
         m = t.value.size
         ax.errorbar(t.x, t.value, yerr=fit.sigma[k:k + m], fmt="o", label="reference (+- sigma)")
+        if fit.start_fitted is not None:
+            ax.plot(t.x, fit.start_fitted[k:k + m], "^:", color="0.5", label="start")
         ax.plot(t.x, fit.fitted[k:k + m], "s-", label=f"fitted ({fit.method})")
         x, y = UNITS[t.kind]
         ax.set(title=t.label or t.kind, xlabel=x, ylabel=y)

@@ -6,6 +6,7 @@ library and the command line."""
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -191,6 +192,12 @@ def sag_setup():
     return tiny_setup(outline=outline, max_draws=5, draw_interval=0.3, generation_top=0.12, generation_bottom=0.05)
 
 
+def test_the_benchmark_s_shallow_tiny_setup_is_the_suite_s():
+    path = Path(__file__).parent.parent / "benchmarks" / "shallow_tiny.json"
+    quick = scenes.quick_setup()
+    assert draw_calibration.setup_from_json(path, quick) == sag_setup().replace(bond_modulus=quick.bond_modulus)
+
+
 @pytest.fixture(scope="module")
 def twin_run(tmp_path_factory):
     """`calibrate draw` end to end: the bond modulus from 1e3 back to its truth 1e4, from the barrier's sag."""
@@ -240,6 +247,14 @@ def test_twin_outputs_read_back(twin_run):
     assert "Hang-up clearing pulled out" in report and NAME in report and "twin barrier_sag" in report
     assert f"a factor {10 ** fit['stderr_log10'][NAME]:.4g}" in report
     assert 0.0 <= fit["hangup_share"] <= 1.0
+    # The misfit before and after, from the numbers the report lists beside the reference.
+    rows = [line.split("|")[1:-1] for line in report.splitlines() if line.startswith("| twin barrier_sag |") and line.count("|") == 7]
+    ref, start, fitted = (np.array([float(r[k]) for r in rows]) for k in (2, 3, 4))
+    (m,) = fit["misfit"]
+    assert m["kind"] == "barrier_sag" and len(rows) == 5
+    assert m["start"] == pytest.approx(np.sqrt(np.mean((start - ref) ** 2)), rel=2e-3)
+    assert m["fitted"] == pytest.approx(np.sqrt(np.mean((fitted - ref) ** 2)), rel=2e-3)
+    assert f"| {m['target']} | sag [m] |" in report
     assert (out / "fit.png").stat().st_size > 0 and (out / "surface.png").stat().st_size > 0
 
 
