@@ -10,7 +10,7 @@ derivative through the rollout still agrees with finite differences, by the
 criterion of ``calibration.draw_gradient`` (10 %, against the nearest of the
 central and one-sided differences at h = 1e-6 p).
 
-Scenes (float64 throughout; one float32 row):
+Scenes (float64 throughout; --float32 adds one float32 row):
 
 * hopper: ``--disks`` disks (r = 4-5 mm, kn = ks = 1e7 N/m, friction 0.5,
   rolling resistance 0.5, Table 2's) settled in a V hopper on a trap door
@@ -648,7 +648,7 @@ def write_report(results, f32, lumped, qdt, path, png_name, argv, seconds):
         "asked for.",
         "",
         "`calibration/draw_gradient.py`'s `HORIZONS` (the shortest over each parameter's observables) copy this "
-        f"table: {measured}" + ("." if stated == measured else f" (they read {stated} when this was written)."),
+        f"table: {measured}" + ("." if stated == measured else f"; the module still holds {stated}: copy these."),
         "",
         f"![derivative against horizon]({png_name})",
         "",
@@ -662,7 +662,10 @@ def write_report(results, f32, lumped, qdt, path, png_name, argv, seconds):
                   f"central and one-sided differences at h = {f32['local']:g} (h = 1e-6 is below float32's "
                   f"round-off): d(drawn mass) / d(friction) is informative up to H = {H} "
                   f"({H * f32['case'].dt * 1e3:.1f} ms), against "
-                  f"{horizons_of(results[0])['friction', 'drawn mass'][0]} in float64.", ""]
+                  f"{horizons_of(results[0])['friction', 'drawn mass'][0]} in float64. Drawn mass at the last "
+                  f"horizon: {float(np.ravel(f32['base'][-1])[0]):.4g} (float32) against "
+                  f"{float(np.ravel(results[0]['base'][-1])[0]):.4g} (float64) kg/m; where the float32 pack did "
+                  "not discharge, its horizon measures a jammed pack, not round-off.", ""]
     lines += ["## The lumped barrier of `calibrate bond-modulus`", "",
               f"{lumped['n_disks']} disks, {lumped['steps']} steps of {lumped['dt']:.3e} s, no contacts "
               f"(`calibration.barrier_model`): at E_bar = {BOND_MODULUS:.0e} Pa the mean sag is "
@@ -677,7 +680,9 @@ def main(argv=None):
     parser.add_argument("--disks", type=int, default=50)
     parser.add_argument("--horizon", type=int, default=max(HORIZONS), help="the hopper's longest horizon [steps]")
     parser.add_argument("--fill-layers", type=int, default=3)
-    parser.add_argument("--no-float32", action="store_true")
+    parser.add_argument("--float32", action="store_true",
+                        help="add a float32 row (the hopper settled in float32; its drawn mass is shown beside the "
+                             "float64 one, since a float32 pack that jams over the slot gives no horizon)")
     parser.add_argument("--out", type=Path, default=REPO / "docs")
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
@@ -685,7 +690,7 @@ def main(argv=None):
     print(f"quick scene: dt = {qdt:.3e} s")
     hop = hopper_case(args.disks, args.horizon)
     results = [measure(hop, reverse_check=True)]
-    f32 = None if args.no_float32 else measure(hopper_float32(hop, args.disks), steps=(1e-2, FLOAT32_STEP),
+    f32 = None if not args.float32 else measure(hopper_float32(hop, args.disks), steps=(1e-2, FLOAT32_STEP),
                                                local=FLOAT32_STEP)
     results.append(measure(barrier_case(args.fill_layers)))
     lumped = lumped_barrier()
