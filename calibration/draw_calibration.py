@@ -16,7 +16,7 @@ import math
 from pathlib import Path
 from typing import Optional, Sequence, Union
 
-from calibration import draw_fit, draw_objectives, draw_params, ensemble, executors
+from calibration import draw_fit, draw_gradient, draw_objectives, draw_params, ensemble, executors
 from calibration.lm import CalibrationInputError
 from jaxdraw.draw import scenes
 from jaxdraw.draw.geometry import ModelOutline
@@ -122,7 +122,7 @@ def _calibrate(scene, fit, against, out, runner: dict, *, method, seeds, max_dra
     if method not in METHODS:
         raise CalibrationInputError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     if method == "gradient":
-        raise CalibrationInputError(draw_fit.GRADIENT_UNUSABLE)
+        raise CalibrationInputError(draw_gradient.refusal(list(fit)))
     if isinstance(scene, str):
         if scene not in scenes.SETUPS:
             raise CalibrationInputError(f"unknown scene {scene!r}; choose one of {', '.join(scenes.SETUPS)}")

@@ -22,10 +22,11 @@ least squares (:func:`calibration.draw_objectives.scatter_sigma`):
 - :func:`sweep`: the paper's trial and error, a grid of the same parameters.
 
 Derivatives through the rollout are not used: docs/gradient_horizon.md
-measured that AD and finite differences agree over at most ~500-700 steps
-(~25 ms) of a discharge, while the first number a draw gives (the column
-after the first draw) lies ~6,500 steps (0.5 s, the quick scene) after the
-opening; no observable here is inside that horizon.
+measured, per fitted parameter, AD and finite differences agreeing over at
+most ~700-1,600 steps (20-40 ms) of flow, while the first number a draw
+gives (the column after the first draw) lies one draw (0.5 s, ~6,450 steps
+of the quick scene) after the opening; :func:`calibration.draw_gradient.refusal`
+says so per parameter.
 
 Uncertainty: residuals are (mean over seeds - reference) / sigma, sigma the
 standard error of that mean from the seed scatter (plus the reference's own
@@ -55,13 +56,7 @@ from calibration.draw_params import Parameter
 from calibration.lm import CalibrationInputError
 from jaxdraw.draw.scenes import DrawSetup
 
-__all__ = ["Problem", "DrawFit", "Evaluator", "fit_lm", "sweep", "GRADIENT_UNUSABLE"]
-
-GRADIENT_UNUSABLE = (
-    "derivatives through the rollout are not informative for the draw: docs/gradient_horizon.md measured AD "
-    "agreeing with finite differences over at most ~500-700 steps (~25 ms) of a discharge, and the first "
-    "observable of a draw comes ~6,500 steps after the opening (one 0.5 s draw of the quick scene); use "
-    "--method lm (ensemble finite differences) or sweep")
+__all__ = ["Problem", "DrawFit", "Evaluator", "fit_lm", "sweep"]
 
 
 @dataclasses.dataclass(frozen=True)
