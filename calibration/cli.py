@@ -122,7 +122,7 @@ DATA_OPTIONS = {"h0": ("stochastic-medium", "column-segments"),
                 "drawpoint_half_width": ("column-segments",),
                 "thickness": ("castro",)}
 # Options that only a results directory takes.
-RESULTS_OPTIONS = ("height", "draw")
+RESULTS_OPTIONS = ("height", "draw", "side")  # read from a results directory only
 
 
 def _parse_bounds(text: str) -> tuple[float, ...]:
@@ -208,7 +208,7 @@ def _fit_options(fit: str) -> argparse.ArgumentParser:
          help="results dirs: use the draw before the top whose column height is "
               "nearest CM (default: the last draw before the top)")
     _add(eq1, fit, "--draw", type=int, help="results dirs: use this draw's column")
-    _add(eq1, fit, "--side", choices=SIDES, default="half_width",
+    _add(eq1, fit, "--side", choices=SIDES,
          help="results dirs: which width of the column is x (default half_width)")
     eq3 = common.add_argument_group("column-segments")
     _add(eq3, fit, "--bounds", type=_parse_bounds, metavar="Y0,Y1,Y2,Y3",
@@ -480,11 +480,11 @@ def _misplaced_option(args) -> str | None:
         if getattr(args, name) is not None and (args.data is None or args.fit not in fits):
             flag = "--" + name.replace("_", "-")
             return f"{flag} applies to {' and '.join(fits)} with --data FILE.csv"
-    if args.data is not None:
-        for name in RESULTS_OPTIONS:
-            if getattr(args, name) is not None:
-                return (f"--{name} picks a draw of a results directory; a --data file "
-                        "holds one column")
+    for name in RESULTS_OPTIONS:
+        if getattr(args, name) is not None and (args.data is not None or args.source == "paper"):
+            what = "picks a draw" if name != "side" else "picks the width of the column"
+            held = "a --data file holds one column" if args.data is not None else "the paper's Table 5 is one column"
+            return f"--{name} {what} of a results directory; {held}"
     return None
 
 

@@ -134,9 +134,9 @@ def stochastic_medium_report(args) -> Report:
         draw = None
     else:
         x, y, H1, H0, draw = draw_results.stochastic_medium_points(
-            results, height=args.height, draw=args.draw, side=args.side,
+            results, height=args.height, draw=args.draw, side=args.side or "half_width",
             clearance_diameters=args.top_clearance)
-        where = f"{results.directory}, draw {draw}, {args.side}"
+        where = f"{results.directory}, draw {draw}, {args.side or 'half_width'}"
     fits = {residual: stochastic_medium.fit(x, y, H1, H0, residual=residual)
             for residual in stochastic_medium.RESIDUALS}
     chosen = fits[args.residual]

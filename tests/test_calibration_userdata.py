@@ -241,6 +241,9 @@ def test_segments_with_too_few_points_suggest_bounds(tmp_path, capsys):
     (["stochastic-medium", "--data", "FILE", "--thickness", "0.3"], "--thickness applies"),
     (["castro", "--data", "FILE", "--h0", "3"], "--h0 applies to stochastic-medium"),
     (["stochastic-medium", "--data", "FILE", "--draw", "3"], "--draw picks a draw"),
+    (["stochastic-medium", "--data", "FILE", "--side", "left"], "--side picks the width of the column"),
+    (["stochastic-medium", "--side", "left"], "the paper's Table 5 is one column"),
+    (["stochastic-medium", "--source", "paper", "--height", "90"], "--height picks a draw"),
 ])
 def test_options_that_do_not_go_together_are_refused_in_words(capsys, argv, message):
     argv = [COLUMN_BOUNDARY if a == "FILE" else a for a in argv]
