@@ -178,3 +178,18 @@ def test_animate_draw(tmp_path):
     fig = anim._fig
     (disks,) = collections_of(fig.axes[0], EllipseCollection)
     assert len(disks.get_offsets()) == len(frames[-1].radii)
+
+
+@pytest.mark.parametrize("panels", [1, 2, 3])
+def test_the_figure_key_lies_inside_the_figure(panels):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    rng = np.random.default_rng(1)
+    fig = plots.plot_marked_layers([snapshot(rng, f"draw {i}") for i in range(panels)], walls=WALLS, opened=(12,))
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    (key,) = fig.legends
+    box = key.get_window_extent(canvas.get_renderer())
+    assert 0.0 <= box.x0 and box.x1 <= fig.bbox.x1 and 0.0 <= box.y0
+    for ax in fig.axes:  # and below the panels, not over them
+        assert box.y1 <= ax.get_window_extent().y0 + 1.0

@@ -222,7 +222,10 @@ def _key(fig, entries):
             labels.append(label)
         else:
             handles[-1].append(handle)
-    fig.legend([tuple(h) for h in handles], labels, loc="outside lower center", ncols=len(labels),
+    # As many columns as the figure's width holds (about 2.2 inches an entry), so that a
+    # one-panel figure's key wraps onto two rows instead of running off its sides.
+    ncols = max(1, min(len(labels), int(fig.get_figwidth() // 2.2)))
+    fig.legend([tuple(h) for h in handles], labels, loc="outside lower center", ncols=ncols,
                fontsize="small", frameon=False, handler_map={tuple: HandlerTuple(ndivide=None)})
 
 
