@@ -9,6 +9,7 @@ import csv
 import json
 import math
 import pickle
+import re
 
 import numpy as np
 import pytest
@@ -290,7 +291,13 @@ def test_cli_resume_after_an_interruption_ends_as_an_uninterrupted_run(tiny, tmp
         cli.main(["draw", "--out", str(out), "--no-progress", "--no-gif"])
     assert not (out / "report.md").exists()
     monkeypatch.setattr(checkpoints, "save_checkpoint", save)
-    assert cli.main(["draw", "--out", str(out), "--resume", "--no-progress", "--no-gif"]) == 0
+    assert cli.main(["draw", "--out", str(out), "--resume", "--no-progress", "--no-gif", "--vtk"]) == 0
+    # ParaView's series holds every snapshot, those from before the interruption too.
+    series = (out / "vtk" / "run.pvd").read_text()
+    times = sorted({float(t) for t in re.findall(r'timestep="([^"]+)"', series)})
+    assert times == pytest.approx(sorted({float(s.time) for s in run.snapshots}))
+    for name in re.findall(r'file="([^"]+)"', series):
+        assert (out / "vtk" / name).is_file(), name
     for name in ("draws.csv", "column_boundary.csv", "drawn.csv", "particles.csv", "barrier_profile.csv",
                  "barrier_fits.csv", "cavity.csv"):
         assert (out / name).read_text() == (reference / name).read_text(), name
