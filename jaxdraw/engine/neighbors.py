@@ -212,13 +212,32 @@ def pair_keys(i, j, n_j: int, n_i=None):
     return i.astype(dtype) * (n_j + 1) + j.astype(dtype)
 
 
+def _sorted_with_order(keys, n_keys):
+    """(keys sorted, the index [int32] each came from). keys < n_keys.
+
+    Where a key and its index fit in 63 bits together they are packed into
+    one int64 and sorted as one array, which XLA's CPU sort does in about
+    three quarters of the time of a key-value sort (2.2 against 2.9 ms for the
+    pair list of the 7,332-disk peer scene, benchmarks/README.md); the keys
+    are unique apart from the empty entries', so the order is the same.
+    """
+    size = keys.shape[0]
+    shift = max(int(size - 1).bit_length(), 1)
+    if n_keys is None or not jax.config.jax_enable_x64 or n_keys << shift >= 2**63:
+        return jax.lax.sort_key_val(keys, jnp.arange(size, dtype=jnp.int32))
+    packed = jnp.sort((keys.astype(jnp.int64) << shift) | jnp.arange(size, dtype=jnp.int64))
+    return (packed >> shift).astype(keys.dtype), (packed & ((1 << shift) - 1)).astype(jnp.int32)
+
+
 def carry_history(old_i, old_j, new_i, new_j, n_j: int, *values, n_i=None):
     """Move per-contact history from an old pair list to a new one, matched by
     (i, j). A pair present in both keeps its values; a new pair starts at 0.
     n_i: the largest disk id in the lists (N, the empty marker), which lets
-    the keys be int32 (the sort of the old keys is most of the cost)."""
+    the keys be int32 and the sort of the old keys (most of the cost) be a
+    sort of one packed array."""
     old_keys = pair_keys(old_i, old_j, n_j, n_i)
-    sorted_keys, order = jax.lax.sort_key_val(old_keys, jnp.arange(old_keys.shape[0], dtype=jnp.int32))
+    n_keys = None if n_i is None else (n_i + 1) * (n_j + 1)
+    sorted_keys, order = _sorted_with_order(old_keys, n_keys)
     new_keys = pair_keys(new_i, new_j, n_j, n_i)
     at = jnp.clip(jnp.searchsorted(sorted_keys, new_keys), 0, old_keys.shape[0] - 1)
     found = (sorted_keys[at] == new_keys) & (new_j < n_j)
