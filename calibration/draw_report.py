@@ -14,11 +14,18 @@ import numpy as np
 
 from calibration.draw_fit import DrawFit, Problem
 
-__all__ = ["history_csv", "misfit", "report_text", "curve_figure", "surface_figure"]
+__all__ = ["units", "history_csv", "misfit", "report_text", "curve_figure", "surface_figure"]
 
 UNITS = {"height": ("kg", "m"), "relative_height": ("m / M_top", "h / H"), "draw_mass": ("draw", "kg"),
          "top_mass": ("", "kg"), "boundary": ("height [m]", "half-width [m]"),
          "barrier_sag": ("draw", "sag [m]")}
+
+
+def units(target) -> tuple[str, str]:
+    """(x, value) units of a target: a relative boundary is over the model's height."""
+    if target.kind == "boundary" and target.relative:
+        return "height / H", "half-width / H"
+    return UNITS[target.kind]
 
 
 def history_csv(fit: DrawFit, problem: Problem) -> str:
@@ -47,7 +54,7 @@ def misfit(fit: DrawFit, problem: Problem) -> list[dict]:
         def rms(v):
             return float(np.sqrt(np.mean((v[k:k + m] - t.value) ** 2)))
 
-        out.append(dict(target=t.label or t.kind, kind=t.kind, units=UNITS[t.kind][1], fitted=rms(fit.fitted),
+        out.append(dict(target=t.label or t.kind, kind=t.kind, units=units(t)[1], fitted=rms(fit.fitted),
                         start=None if fit.start_fitted is None else rms(fit.start_fitted)))
         k += m
     return out
@@ -111,7 +118,7 @@ def curve_figure(fit: DrawFit, problem: Problem):
         if fit.start_fitted is not None:
             ax.plot(t.x, fit.start_fitted[k:k + m], "^:", color="0.5", label="start")
         ax.plot(t.x, fit.fitted[k:k + m], "s-", label=f"fitted ({fit.method})")
-        x, y = UNITS[t.kind]
+        x, y = units(t)
         ax.set(title=t.label or t.kind, xlabel=x, ylabel=y)
         ax.legend(fontsize=8)
         k += m

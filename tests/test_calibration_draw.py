@@ -303,3 +303,11 @@ def test_cli_errors_name_the_problem(tmp_path, capsys):
             (["--fit", "friction", "--against", "paper", "--method", "gradient"], "gradient_horizon")):
         assert cli.main(["draw", *argv, "--out", str(tmp_path / "o")]) == 2
         assert words in capsys.readouterr().err
+
+
+def test_a_relative_boundary_is_reported_over_the_model_s_height():
+    from calibration import draw_report
+
+    relative, boundary = draw_objectives.paper_targets(scenes.quick_setup(), ("relative_height", "boundary"))
+    assert draw_report.units(boundary) == ("height / H", "half-width / H")
+    assert draw_report.units(relative) == ("m / M_top", "h / H")
