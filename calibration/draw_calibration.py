@@ -10,6 +10,7 @@ setup file (``--setup FILE.json``). No other I/O: the command writes the files.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -106,15 +107,14 @@ def calibrate(scene: Union[str, DrawSetup], fit: Sequence[str], against: str, ou
     (default one per core), started once.
     """
     if scheduler is not None:
-        return _calibrate(scene, fit, against, out, dict(scheduler=scheduler, workers=workers), method=method,
-                          seeds=seeds, max_draws=max_draws, bounds=bounds, start=start, targets=targets,
-                          points=points, step=step, iterations=iterations, on_progress=on_progress)
-    if workers is not None and not (isinstance(workers, int) and workers >= 1):
-        raise CalibrationInputError(f"workers must be a positive integer, got {workers!r}")
-    with executors.LocalPool(workers or executors.cores()) as pool:
-        return _calibrate(scene, fit, against, out, dict(pool=pool), method=method, seeds=seeds,
-                          max_draws=max_draws, bounds=bounds, start=start, targets=targets, points=points,
-                          step=step, iterations=iterations, on_progress=on_progress)
+        runner, pool = dict(scheduler=scheduler, workers=workers), contextlib.nullcontext()
+    else:
+        pool = executors.LocalPool(executors.cores() if workers is None else workers)
+        runner = dict(pool=pool)
+    with pool:
+        return _calibrate(scene, fit, against, out, runner, method=method, seeds=seeds, max_draws=max_draws,
+                          bounds=bounds, start=start, targets=targets, points=points, step=step,
+                          iterations=iterations, on_progress=on_progress)
 
 
 def _calibrate(scene, fit, against, out, runner: dict, *, method, seeds, max_draws, bounds, start, targets,

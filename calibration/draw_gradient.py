@@ -39,13 +39,15 @@ from typing import Sequence
 
 import numpy as np
 
+from jaxdraw.draw import scenes
+
 __all__ = ["AGREE", "FD_STEP", "FIRST_OBSERVABLE", "QUICK_DT", "Horizon", "HORIZONS", "disagreement",
            "local_disagreement", "informative_horizon", "refusal"]
 
 AGREE = 0.10  # AD and a difference agree where they differ by less than this, relative
 FD_STEP = 1e-6  # relative step of the differences in float64: above round-off, below the kinks' reach
 WINDOW = 0.1  # agreement must hold over the last tenth of the horizon
-FIRST_OBSERVABLE = 0.5  # [s] one draw of the quick scene (jaxdraw.draw.scenes.quick_setup's draw_interval)
+FIRST_OBSERVABLE = scenes.quick_setup().draw_interval  # [s] one draw of the quick scene
 QUICK_DT = 7.749e-5  # [s] the quick scene's step, 0.8 of its critical estimate (benchmarks/gradient_horizon.py quick_dt)
 
 
@@ -112,7 +114,6 @@ HORIZONS = {
     "bond_modulus": Horizon(1595, 39.1, "reduced barrier under a settling fill of waste disks",
                             "barrier sag, fill height", "Summary; barrier: d(sag) / d(bond_modulus)"),
 }
-ALIASES = {"friction": "ore.friction", "rolling_resistance": "ore.rolling_resistance"}
 DOC = "docs/gradient_horizon.md"
 
 
@@ -128,7 +129,7 @@ def refusal(names: Sequence[str]) -> str:
              f"the opening, and derivatives through the rollout agree with finite differences (to {AGREE:.0%}) "
              f"only over far shorter horizons ({DOC}):"]
     for name in names:
-        full = ALIASES.get(name, name)
+        full = scenes.PARAMETER_ALIASES.get(name, name)
         h = HORIZONS.get(full)
         if h is None:
             lines.append(f"- {name}: no horizon measured; the measured ones are all below "
