@@ -152,3 +152,13 @@ def test_horizons_are_the_docs_measurements():
     for name, (steps, ms) in shortest.items():
         assert dg.HORIZONS[name].steps == steps
         assert dg.HORIZONS[name].ms == pytest.approx(ms, abs=0.05)
+
+
+def test_quick_dt_is_the_quick_scenes_step():
+    """QUICK_DT (hand-copied from the benchmark) turns the horizons' ms into steps: it must be the step
+    the quick draw takes, dt_safety times the critical estimate over every material of the draw."""
+    from jaxdraw.draw import scenes
+
+    layout = scenes.build_scene(scenes.quick_setup())
+    dt = layout.scene.dt_safety * simulate.estimate_dt(layout.scene, tuple(range(len(scenes.MATERIALS))))
+    assert dg.QUICK_DT == pytest.approx(dt, rel=1e-3)
