@@ -192,10 +192,13 @@ def sag_setup():
     return tiny_setup(outline=outline, max_draws=5, draw_interval=0.3, generation_top=0.12, generation_bottom=0.05)
 
 
-def test_the_benchmark_s_shallow_tiny_setup_is_the_suite_s():
+def test_the_benchmarks_setups_are_what_they_say():
     path = Path(__file__).parent.parent / "benchmarks" / "shallow_tiny.json"
     quick = scenes.quick_setup()
     assert draw_calibration.setup_from_json(path, quick) == sag_setup().replace(bond_modulus=quick.bond_modulus)
+    # the two-parameter quick twin's: every member runs all its draws (a jammed draw does not end it)
+    every = Path(__file__).parent.parent / "benchmarks" / "quick_every_draw.json"
+    assert draw_calibration.setup_from_json(every, quick) == quick.replace(min_draw_mass=0.0)
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,87 @@
+#!/usr/bin/env python3
+"""A/B of one idea for the step: the pair list cut into K static chunks, each its own chain of contact law
+and scatter, so that XLA's CPU runtime may run the chains side by side (benchmarks/README.md, "What was
+tried"). Not kept; this script reruns the measurement.
+
+The peer scene of ``box2d.py`` (float32 by default) is settled for ``--settle`` steps, then the step
+without a rebuild is timed as it is and with each ``--chunks`` count, ``--repeats`` interleaved rounds of
+``--inner`` steps in one compiled loop (``profile_step.interleaved``). Prints wall and CPU time per step
+and how far the positions drift apart after ``--inner`` steps (another order of summation).
+
+    python benchmarks/ab_split_pairs.py [--precision float32] [--chunks 2 4 8 16] [--settle 6000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+for p in (str(HERE), str(HERE.parent)):
+    if p not in sys.path:
+        sys.path.insert(0, p)
+
+import profile_step as ps  # noqa: E402
+
+
+def chunked(k: int, whole):
+    """``particle_interactions`` over the pair list cut into k static chunks, their forces summed."""
+    import jax.numpy as jnp
+
+    from jaxdraw.engine.state import ContactList
+
+    def particle_interactions(model, table, state, mass, mass_per_r2=None):
+        c = state.contacts
+        size = c.i.shape[0]
+        edges = [round(size * q / k) for q in range(k + 1)]
+        force = torque = None
+        parts = []
+        for a, b in zip(edges[:-1], edges[1:]):
+            part = state.replace(contacts=ContactList(c.i[a:b], c.j[a:b], c.shear[a:b], c.rolling[a:b]))
+            f, t, new = whole(model, table, part, mass, mass_per_r2)
+            force, torque = (f, t) if force is None else (force + f, torque + t)
+            parts.append(new)
+        joined = ContactList(*(jnp.concatenate([getattr(p, n) for p in parts]) for n in ("i", "j", "shear", "rolling")))
+        return force, torque, joined
+
+    return particle_interactions
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--precision", default="float32", choices=["float32", "float64"])
+    ap.add_argument("--chunks", type=int, nargs="+", default=[2, 4, 8, 16])
+    ap.add_argument("--settle", type=int, default=6000)
+    ap.add_argument("--inner", type=int, default=100)
+    ap.add_argument("--repeats", type=int, default=11)
+    args = ap.parse_args(argv)
+
+    import jax.numpy as jnp
+
+    from jaxdraw.engine import step as step_module
+
+    sim = ps.load(args.precision, 20000)
+    model, state, _ = ps.settle(sim.model, sim.params, sim.state, args.settle)
+    whole = step_module.particle_interactions
+
+    def timed(patch):
+        def step(p, s):
+            with ps._patched(step_module, particle_interactions=patch):
+                return step_module.make_step(model, rebuild=False)(p, s)
+        return ps.stepped(step, args.inner)
+
+    fns = {"one chain": timed(whole), **{f"{k} chunks": timed(chunked(k, whole)) for k in args.chunks}}
+    ref = fns["one chain"](sim.params, state)
+    res = ps.interleaved(fns, (sim.params, state), args.repeats, {k: args.inner for k in fns})
+    print(f"{model.n} disks, {args.precision}, {args.inner} steps per call, {args.repeats} rounds; "
+          f"load {ps.host.load_average()}")
+    for name, v in res.items():
+        drift = float(jnp.max(jnp.abs(fns[name](sim.params, state).position - ref.position)))
+        print(f"{name:>10}: wall {v['wall'] * 1e3:.3f} ms ({v['wall_min'] * 1e3:.3f}-{v['wall_max'] * 1e3:.3f}), "
+              f"CPU {v['cpu'] * 1e3:.3f} ms; positions off by {drift:.2g} m")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
