@@ -15,7 +15,7 @@ test suite's shallow tiny draw, members of seconds).
         [--max-draws 8] [--workers 2]
         [--fit bond_modulus] [--truth bond_modulus=2e7] [--start bond_modulus=2e6]
         [--bounds bond_modulus=1e5:1e9] [--step 0.125] [--targets barrier_sag]
-        [--points 5] [--methods lm,sweep] [--out docs/calibrate_draw_results.json]
+        [--points 5] [--methods lm,sweep] [--central] [--out docs/calibrate_draw_results.json]
 """
 
 from __future__ import annotations
@@ -48,6 +48,7 @@ def main():
     ap.add_argument("--bounds", default="bond_modulus=1e5:1e9")
     ap.add_argument("--step", type=float, default=0.125, help="lm: the step, a fraction of the bounds' width")
     ap.add_argument("--targets", default=None, help="the twin's kinds (default: what the fitted names move)")
+    ap.add_argument("--central", action="store_true", help="lm: central differences (calibrate draw --central)")
     ap.add_argument("--points", type=int, default=5)
     ap.add_argument("--iterations", type=int, default=6)
     ap.add_argument("--methods", default="lm,sweep")
@@ -75,7 +76,7 @@ def main():
         result, problem = draw_calibration.calibrate(
             scene, fit, against, Path(args.folder), method=method, seeds=seeds,
             max_draws=args.max_draws, bounds=bounds, start=_pairs(args.start), workers=args.workers,
-            points=args.points, iterations=args.iterations, step=args.step,
+            points=args.points, iterations=args.iterations, step=args.step, central=args.central,
             targets=args.targets.split(",") if args.targets else None)
         rec = result.record()
         rec.pop("correlation", None) if len(fit) == 1 else None

@@ -356,6 +356,9 @@ def _draw_parser(commands) -> None:
     p.add_argument("--step", type=_number("--step", 0.0, strict=True), default=0.1, metavar="FRACTION",
                    help="lm: the finite difference, a fraction of the bounds' width on the parameter's scale "
                         "(default 0.1: a factor 4 in the bond modulus; smaller steps measure chaos)")
+    p.add_argument("--central", action="store_true",
+                   help="lm: central differences, a step either side of each point (1 + 2n points per "
+                        "evaluation instead of 1 + n), for a parameter whose effect flattens at one end of its range")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--workers", type=_positive_int, metavar="N", help="processes of the local pool")
     where.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster, e.g. tcp://HOST:8786")
@@ -393,7 +396,7 @@ def _draw(args) -> int:
             scene, [n.strip() for n in args.fit_names.split(",") if n.strip()], args.against, out, method=args.method,
             seeds=args.seeds, max_draws=args.max_draws, bounds=bounds, start=start, targets=targets,
             workers=args.workers, scheduler=args.scheduler, points=args.points, step=args.step,
-            iterations=args.iterations, on_progress=_print_progress)
+            iterations=args.iterations, central=args.central, on_progress=_print_progress)
     except (CalibrationInputError, ValueError, OSError, ImportError) as err:
         return _error(str(err))
     except KeyboardInterrupt:

@@ -92,7 +92,7 @@ def calibrate(scene: Union[str, DrawSetup], fit: Sequence[str], against: str, ou
               method: str = "lm", seeds: Sequence[int] = (0, 1), max_draws: Optional[int] = None,
               bounds: Optional[dict] = None, start: Optional[dict] = None, targets: Optional[Sequence[str]] = None,
               workers: Optional[int] = None, scheduler=None, points: int = 5, step: float = 0.1,
-              iterations: int = 8, on_progress=None):
+              iterations: int = 8, central: bool = False, on_progress=None):
     """Fit ``fit`` (names) of ``scene`` to ``against``; returns (DrawFit, Problem).
 
     max_draws: every member's (the twin's too); start: {name: value} of the
@@ -114,11 +114,11 @@ def calibrate(scene: Union[str, DrawSetup], fit: Sequence[str], against: str, ou
     with pool:
         return _calibrate(scene, fit, against, out, runner, method=method, seeds=seeds, max_draws=max_draws,
                           bounds=bounds, start=start, targets=targets, points=points, step=step,
-                          iterations=iterations, on_progress=on_progress)
+                          iterations=iterations, central=central, on_progress=on_progress)
 
 
 def _calibrate(scene, fit, against, out, runner: dict, *, method, seeds, max_draws, bounds, start, targets,
-               points, step, iterations, on_progress):
+               points, step, iterations, central, on_progress):
     if method not in METHODS:
         raise CalibrationInputError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     if method == "gradient":
@@ -160,4 +160,5 @@ def _calibrate(scene, fit, against, out, runner: dict, *, method, seeds, max_dra
         if not (isinstance(v, (int, float)) and math.isfinite(v)):
             raise CalibrationInputError(f"the start of {p.name} must be a number, got {v!r}")
         values[p.name] = min(max(float(v), p.low), p.high)
-    return draw_fit.fit_lm(problem, values, step=step, max_iterations=iterations, on_progress=on_progress), problem
+    return draw_fit.fit_lm(problem, values, step=step, max_iterations=iterations, central=central,
+                           on_progress=on_progress), problem

@@ -94,7 +94,8 @@ class DrawFit:
     sigma [K], start_fitted [K] (lm: the mean over seeds at the start
     point, for the misfit before and after), hangup_share (mass hang-up clearing pulled out over the mass
     drawn, mean over the best point's seeds), history (one row per member),
-    grid (sweep: internal coordinates [P, n] and chi2 [P])."""
+    grid (sweep: internal coordinates [P, n] and chi2 [P]), derivative (lm: which
+    finite difference gave the Jacobian, in words)."""
 
     method: str
     params: dict
@@ -115,6 +116,7 @@ class DrawFit:
     grid: Optional[dict] = None
     converged: bool = True
     stderr_log10: dict = dataclasses.field(default_factory=dict)
+    derivative: str = ""
     start_fitted: Optional[np.ndarray] = None  # lm: the seeds' mean at the start, beside ``fitted``
 
     def record(self) -> dict:
@@ -122,7 +124,8 @@ class DrawFit:
         return dict(method=self.method, params=self.params, stderr=self.stderr, correlation=self.correlation,
                     iterations=self.iterations, simulations=self.simulations, wall_seconds=self.wall_seconds,
                     workers=self.workers, chi2=self.chi2, dof=self.dof, status=self.status,
-                    converged=self.converged, hangup_share=self.hangup_share, stderr_log10=self.stderr_log10)
+                    converged=self.converged, hangup_share=self.hangup_share, stderr_log10=self.stderr_log10,
+                    derivative=self.derivative)
 
 
 class Evaluator:
@@ -215,16 +218,27 @@ def _missing(vectors: np.ndarray, targets) -> str:
     return ", ".join(bad)
 
 
+def _moved(u, k: int, value: float) -> np.ndarray:
+    """u with its k-th coordinate set to value."""
+    out = np.array(u, float)
+    out[k] = value
+    return out
+
+
 def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: int = 8,
-           xtol: float = 1e-2, on_progress=None) -> DrawFit:
+           xtol: float = 1e-2, central: bool = False, on_progress=None) -> DrawFit:
     """Levenberg-Marquardt from ``start`` ({name: value}) with ensemble finite differences.
 
     step: the forward difference, a fraction of each parameter's bounds'
     width in internal coordinates (backward where the forward step would
     leave the bounds). max_iterations: LM iterations, each one evaluation
     (1 + n points x seeds members). xtol: LM's relative radius at which it
-    stops. The weights come from the seed scatter at the start point and its
-    steps (pooled: (1 + n)(S - 1) degrees of freedom), fixed for the fit.
+    stops. central: central differences instead, a step either side (each
+    cut at the bounds), 1 + 2n points per evaluation: a secant across the
+    centre, for a parameter whose effect flattens towards one end of its
+    range (a barrier stiff enough to bridge the column). The weights come
+    from the seed scatter at the start point and its steps (pooled over
+    those points' seeds), fixed for the fit.
     """
     import jax
     import jax.numpy as jnp
@@ -249,9 +263,16 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
         if key not in cache:
             u = np.array([p.internal(p.external(x)) for p, x in zip(pars, u)])  # onto the bounds
             h = np.array([step * p.width() for p in pars])
+            lo = np.array([p.internal(p.low) for p in pars])
             hi = np.array([p.internal(p.high) for p in pars])
-            h = np.where(u + h > hi + 1e-12, -h, h)
-            points = [("centre", u)] + [(f"step:{p.name}", u + h[k] * np.eye(n)[k]) for k, p in enumerate(pars)]
+            if central:
+                plus, minus = np.minimum(u + h, hi), np.maximum(u - h, lo)
+                points = ([("centre", u)] + [(f"step+:{p.name}", _moved(u, k, plus[k])) for k, p in enumerate(pars)]
+                          + [(f"step-:{p.name}", _moved(u, k, minus[k])) for k, p in enumerate(pars)])
+                h = plus - minus
+            else:
+                h = np.where(u + h > hi + 1e-12, -h, h)
+                points = [("centre", u)] + [(f"step:{p.name}", _moved(u, k, u[k] + h[k])) for k, p in enumerate(pars)]
             vecs = ev.run(points)
             if state["sigma"] is None:
                 if not np.all(np.isfinite(vecs[0])):
@@ -263,7 +284,9 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
             sigma = state["sigma"]
             centre = np.nanmean(vecs[0], axis=0)
             r = (centre - ref) / sigma
-            J = np.nanmean(vecs[1:] - vecs[:1], axis=1).T / h[None, :] / sigma[:, None]
+            # Common random numbers: each seed's difference, then their mean.
+            ahead, behind = (vecs[1:n + 1], vecs[n + 1:]) if central else (vecs[1:], vecs[:1])
+            J = np.nanmean(ahead - behind, axis=1).T / h[None, :] / sigma[:, None]
             cache[key] = (r, J, u, centre)
         r, J, _, _ = cache[key]
         return r, J
@@ -295,7 +318,9 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
     return DrawFit("lm", {p.name: p.external(x) for p, x in zip(pars, u)}, stderr, corr, int(result.iterations),
                    len(ev.keys), time.perf_counter() - t0, ev.workers, chi2, dof, status, centre, ref,
                    state["sigma"], ev.hangup_share(u), ev.history, converged=bool(result.converged),
-                   stderr_log10=log10, start_fitted=start_centre)
+                   stderr_log10=log10, start_fitted=start_centre,
+                   derivative=(f"{'central' if central else 'forward'} finite differences of {step:g} of each "
+                               "parameter's bounds' width (on its scale), common random numbers, mean over the seeds"))
 
 
 def sweep(problem: Problem, points: int = 5, *, on_progress=None) -> DrawFit:

@@ -79,6 +79,8 @@ def report_text(fit: DrawFit, problem: Problem, against: str) -> str:
     lines += ["", f"Status: {fit.status}. Iterations: {fit.iterations}. Simulations (distinct members): "
               f"{fit.simulations}. Wall time: {fit.wall_seconds:.0f} s on {fit.workers} worker(s). "
               f"chi^2 = {fit.chi2:.3g} over {fit.dof} degrees of freedom."]
+    if fit.derivative:
+        lines += ["", f"Jacobian: {fit.derivative}."]
     if len(problem.parameters) > 1:
         names = problem.names
         lines += ["", "Correlation:", "", "| | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]

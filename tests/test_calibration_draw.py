@@ -314,3 +314,65 @@ def test_a_relative_boundary_is_reported_over_the_model_s_height():
     relative, boundary = draw_objectives.paper_targets(scenes.quick_setup(), ("relative_height", "boundary"))
     assert draw_report.units(boundary) == ("height / H", "half-width / H")
     assert draw_report.units(relative) == ("m / M_top", "h / H")
+
+
+# --------------------------------------------------------------------------
+# The LM's finite differences, on a stand-in for the members (no DEM run)
+
+def _saturating_problem(tmp_path, monkeypatch):
+    """A one-parameter problem whose members are a closed form: four numbers that fall with log10 of
+    the bond modulus and flatten above ~3e7 Pa (as the sag does once the barrier bridges the column),
+    plus a seed's +-2 % that cancels in the mean of seeds 0 and 1. Returns (problem, the points asked)."""
+    params = draw_params.parameters(["bond_modulus"], scenes.quick_setup(), {"bond_modulus": (1e5, 1e9)})
+    scale = np.array([10.0, 20.0, 30.0, 40.0])
+
+    def numbers(modulus, seed):
+        clean = scale * (1 - np.tanh(2 * (math.log10(modulus) - 7.5)))
+        return clean * (1 + 0.02 * (-1) ** seed)
+
+    truth = 2e7
+    target = draw_objectives.Target("barrier_sag", np.arange(1, 5), numbers(truth, 0) / 1.02,
+                                    np.zeros(4), 0.0, label="stand-in")
+    problem = draw_fit.Problem(scenes.quick_setup(), tuple(params), (target,), (0, 1), tmp_path)
+    asked = []
+
+    def run(self, points):
+        asked.append([role for role, _ in points])
+        out = np.array([[numbers(self.values(u)["bond_modulus"], s) for s in problem.seeds] for _, u in points])
+        self.keys.update((tuple(np.round(u, 12)), s) for _, u in points for s in problem.seeds)
+        self.evaluations += 1
+        return out
+
+    monkeypatch.setattr(draw_fit.Evaluator, "run", run)
+    return problem, truth, asked
+
+
+def test_central_differences_ask_both_sides_and_say_so(tmp_path, monkeypatch):
+    problem, truth, asked = _saturating_problem(tmp_path, monkeypatch)
+    fit = draw_fit.fit_lm(problem, {"bond_modulus": 2e8}, step=0.1, max_iterations=30, central=True)
+    assert all(roles == ["centre", "step+:bond_modulus", "step-:bond_modulus"] for roles in asked)
+    assert fit.derivative.startswith("central finite differences of 0.1")
+    assert fit.record()["derivative"] == fit.derivative
+    assert abs(math.log10(fit.params["bond_modulus"] / truth)) < 0.02
+    before = len(asked)
+    forward = draw_fit.fit_lm(problem, {"bond_modulus": 2e8}, step=0.1, max_iterations=30)
+    assert len(asked) > before and all(roles == ["centre", "step:bond_modulus"] for roles in asked[before:])
+    assert forward.derivative.startswith("forward finite differences of 0.1")
+    # the case central differences are for: from the flat side, the forward secant sees no slope
+    assert abs(math.log10(forward.params["bond_modulus"] / truth)) > 0.5
+
+
+def test_central_differences_are_cut_at_the_bounds(tmp_path, monkeypatch):
+    problem, truth, asked = _saturating_problem(tmp_path, monkeypatch)
+    seen = []
+    original = draw_fit.Evaluator.run
+
+    def spy(self, points):
+        seen.append([self.values(u)["bond_modulus"] for _, u in points])
+        return original(self, points)
+
+    monkeypatch.setattr(draw_fit.Evaluator, "run", spy)
+    draw_fit.fit_lm(problem, {"bond_modulus": 1e9}, step=0.1, max_iterations=1, central=True)
+    centre, plus, minus = seen[0]
+    assert centre == pytest.approx(1e9) and plus == pytest.approx(1e9)  # no step past the upper bound
+    assert minus == pytest.approx(10 ** 8.6)  # 0.1 of the 4 decades below
