@@ -484,17 +484,23 @@ def sweep_table(results: list[dict]) -> str:
     codes = sorted({(r["code"], r["precision"]) for r in results}, key=lambda c: (c[0] != "LAMMPS", c))
     sizes = sorted({r["disks"] for r in results})
     head = "| disks | " + " | ".join(f"{c} {p}".replace("LAMMPS float64", "LAMMPS").replace(
-        "ranks float64", "ranks") for c, p in codes) + " | jaxdraw/best LAMMPS (float32, float64) |\n"
-    head += "|---:|" + "---:|" * len(codes) + "---|\n"
+        "ranks float64", "ranks") for c, p in codes) + " | jaxdraw/best LAMMPS (float32, float64) |"
+    head += " cost per particle-step / smallest size's (each code, same order) |\n"
+    head += "|---:|" + "---:|" * len(codes) + "---|---|\n"
+    rates = {n: {(r["code"], r["precision"]): r.get("particle_steps_per_second")
+                 for r in results if r["disks"] == n and "error" not in r} for n in sizes}
     rows = []
     for n in sizes:
         at = [r for r in results if r["disks"] == n]
-        rate = {(r["code"], r["precision"]): r.get("particle_steps_per_second") for r in at if "error" not in r}
+        rate = rates[n]
         best = best_lammps(at)
         ratios = [None if best is None or rate.get(("jaxdraw", p)) is None
                   else rate[("jaxdraw", p)] / best["particle_steps_per_second"] for p in ("float32", "float64")]
+        first = rates[sizes[0]]
+        costs = [None if not rate.get(c) or not first.get(c) else first[c] / rate[c] for c in codes]
         rows.append(f"| {n} | " + " | ".join(_fmt(rate.get(c), ".3g") for c in codes)
-                    + " | " + ", ".join(_fmt(x, ".2f") for x in ratios) + " |")
+                    + " | " + ", ".join(_fmt(x, ".2f") for x in ratios)
+                    + " | " + ", ".join(_fmt(x, ".2f") for x in costs) + " |")
     return head + "\n".join(rows) + "\n"
 
 
