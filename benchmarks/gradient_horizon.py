@@ -434,9 +434,10 @@ def lumped_barrier(log=print):
 
 
 def quick_dt():
-    """The quick scene's time step [s], as its draw takes it (0.8 of the critical estimate, fill materials too)."""
-    layout = scenes.build_scene(scenes.quick_setup())
-    return layout.scene.dt_safety * simulate.estimate_dt(layout.scene, tuple(range(len(scenes.MATERIALS))))
+    """The quick scene's time step [s], as its draw takes it (jaxdraw.draw.run.build_simulation)."""
+    from jaxdraw.draw.run import build_simulation
+
+    return float(build_simulation(scenes.build_scene(scenes.quick_setup())).model.dt)
 
 
 # --- the report -------------------------------------------------------------------

@@ -48,7 +48,8 @@ AGREE = 0.10  # AD and a difference agree where they differ by less than this, r
 FD_STEP = 1e-6  # relative step of the differences in float64: above round-off, below the kinks' reach
 WINDOW = 0.1  # agreement must hold over the last tenth of the horizon
 FIRST_OBSERVABLE = scenes.quick_setup().draw_interval  # [s] one draw of the quick scene
-QUICK_DT = 7.749e-5  # [s] the quick scene's step, 0.8 of its critical estimate (benchmarks/gradient_horizon.py quick_dt)
+QUICK_DT = 7.740e-5  # [s] the quick draw's step: 0.8 of its critical estimate, rounded to whole steps per output
+# interval (benchmarks/gradient_horizon.py quick_dt)
 
 
 def disagreement(a, b):

@@ -156,9 +156,9 @@ def test_horizons_are_the_docs_measurements():
 
 def test_quick_dt_is_the_quick_scenes_step():
     """QUICK_DT (hand-copied from the benchmark) turns the horizons' ms into steps: it must be the step
-    the quick draw takes, dt_safety times the critical estimate over every material of the draw."""
+    the quick draw takes, from the draw's own build."""
     from jaxdraw.draw import scenes
+    from jaxdraw.draw.run import build_simulation
 
-    layout = scenes.build_scene(scenes.quick_setup())
-    dt = layout.scene.dt_safety * simulate.estimate_dt(layout.scene, tuple(range(len(scenes.MATERIALS))))
+    dt = float(build_simulation(scenes.build_scene(scenes.quick_setup())).model.dt)
     assert dg.QUICK_DT == pytest.approx(dt, rel=1e-3)

@@ -60,6 +60,13 @@ __all__ = [
     "surface_profile",
 ]
 
+def build_simulation(layout: Layout):
+    """The engine's simulation of a draw's layout (``simulate.build``), with every material of the
+    draw counted for the time step, since fill of any material enters later: its ``model.dt`` is
+    the step the draw takes."""
+    return simulate.build(layout.scene, materials_for_fill=tuple(range(len(MATERIALS))))
+
+
 class DrawRun:
     """The whole study on one compiled step, advanced by the host.
 
@@ -81,7 +88,7 @@ class DrawRun:
         t0 = _time.perf_counter()
         self.setup = setup
         self.layout: Layout = build_scene(setup)
-        sim = simulate.build(self.layout.scene, materials_for_fill=tuple(range(len(MATERIALS))))
+        sim = build_simulation(self.layout)
         self.dt = float(sim.model.dt)
         self.dt_critical = float(sim.dt_critical)
         self.chunk_steps = int(round(setup.chunk_time / self.dt))
