@@ -77,9 +77,10 @@ def setup_from_json(path, base: DrawSetup) -> DrawSetup:
 
 def _twin(truth: dict, base: DrawSetup, changes: dict, seeds: Sequence[int], out: Path, runner: dict,
           on_progress, kinds: Sequence[str]) -> list:
+    """The twin's targets, made by the DEM at ``truth`` with the data's own ``seeds``."""
     for name in truth:
         draw_params.parameter(name, base)  # a name the data can be made at
-    members = [ensemble.Member(base, {**changes, **truth}, s + TWIN_SEED_OFFSET) for s in seeds]
+    members = [ensemble.Member(base, {**changes, **truth}, s) for s in seeds]
     records = ensemble.run_ensemble(members, out, on_progress=on_progress, **runner)
     failed = [r for r in records if r["status"] not in ("done", "cached")]
     if failed:
@@ -92,8 +93,13 @@ def calibrate(scene: Union[str, DrawSetup], fit: Sequence[str], against: str, ou
               method: str = "lm", seeds: Sequence[int] = (0, 1), max_draws: Optional[int] = None,
               bounds: Optional[dict] = None, start: Optional[dict] = None, targets: Optional[Sequence[str]] = None,
               workers: Optional[int] = None, scheduler=None, points: int = 5, step: float = 0.1,
-              iterations: int = 8, central: bool = False, on_progress=None):
+              iterations: int = 8, central: bool = False, twin_seeds: Optional[Sequence[int]] = None,
+              on_progress=None):
     """Fit ``fit`` (names) of ``scene`` to ``against``; returns (DrawFit, Problem).
+
+    twin_seeds: the seeds of a twin's data (default each fit seed +
+    :data:`TWIN_SEED_OFFSET`); other seeds give another realisation of the
+    same data, as a benchmark of a method's precision needs.
 
     max_draws: every member's (the twin's too); start: {name: value} of the
     LM's start (default the scene's values, onto the bounds); targets: the
@@ -114,11 +120,12 @@ def calibrate(scene: Union[str, DrawSetup], fit: Sequence[str], against: str, ou
     with pool:
         return _calibrate(scene, fit, against, out, runner, method=method, seeds=seeds, max_draws=max_draws,
                           bounds=bounds, start=start, targets=targets, points=points, step=step,
-                          iterations=iterations, central=central, on_progress=on_progress)
+                          iterations=iterations, central=central, twin_seeds=twin_seeds,
+                          on_progress=on_progress)
 
 
 def _calibrate(scene, fit, against, out, runner: dict, *, method, seeds, max_draws, bounds, start, targets,
-               points, step, iterations, central, on_progress):
+               points, step, iterations, central, twin_seeds, on_progress):
     if method not in METHODS:
         raise CalibrationInputError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     if method == "gradient":
@@ -140,7 +147,13 @@ def _calibrate(scene, fit, against, out, runner: dict, *, method, seeds, max_dra
         if stray:
             raise CalibrationInputError(f"a twin experiment compares {', '.join(draw_objectives.TWIN_KINDS)}; "
                                         f"got {', '.join(stray)}")
-        chosen = _twin(parse_twin(against), base, changes, seeds, members, runner, on_progress, kinds)
+        data_seeds = [s + TWIN_SEED_OFFSET for s in seeds]
+        if twin_seeds is not None:
+            data_seeds = [int(s) for s in twin_seeds]
+            if len(data_seeds) < 2 or set(data_seeds) & set(seeds):
+                raise CalibrationInputError("a twin's data need two or more seeds of their own, none a fit seed's; "
+                                            f"got {data_seeds} beside the fit's {list(seeds)}")
+        chosen = _twin(parse_twin(against), base, changes, data_seeds, members, runner, on_progress, kinds)
     else:
         if targets:
             raise CalibrationInputError("--targets picks among the paper's tables; a CSV file is one target")

@@ -376,3 +376,25 @@ def test_central_differences_are_cut_at_the_bounds(tmp_path, monkeypatch):
     centre, plus, minus = seen[0]
     assert centre == pytest.approx(1e9) and plus == pytest.approx(1e9)  # no step past the upper bound
     assert minus == pytest.approx(10 ** 8.6)  # 0.1 of the 4 decades below
+
+
+def test_twin_data_seeds_default_to_the_fit_s_plus_the_offset_or_are_given(tmp_path, monkeypatch):
+    asked = []
+
+    class Stop(Exception):
+        pass
+
+    def run_ensemble(members, out, **runner):
+        asked.append(sorted(m.seed for m in members))
+        raise Stop
+
+    monkeypatch.setattr(draw_calibration.ensemble, "run_ensemble", run_ensemble)
+    args = (tiny_setup(), ["friction"], "twin:friction=0.4", tmp_path)
+    for twin_seeds, expected in ((None, [1000, 1001]), ((2000, 2001, 2002), [2000, 2001, 2002])):
+        with pytest.raises(Stop):
+            draw_calibration.calibrate(*args, seeds=(0, 1), workers=1, twin_seeds=twin_seeds)
+        assert asked[-1] == expected
+    for bad in ((2000,), (1, 2000)):
+        with pytest.raises(CalibrationInputError, match=r"two or more seeds of their own.*fit's \[0, 1\]"):
+            draw_calibration.calibrate(*args, seeds=(0, 1), workers=1, twin_seeds=bad)
+    assert len(asked) == 2
