@@ -57,29 +57,14 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=11)
     args = ap.parse_args(argv)
 
-    import jax.numpy as jnp
-
     from jaxdraw.engine import step as step_module
 
     sim = ps.load(args.precision, 20000)
     model, state, _ = ps.settle(sim.model, sim.params, sim.state, args.settle)
     whole = step_module.particle_interactions
-
-    def timed(patch):
-        def step(p, s):
-            with ps._patched(step_module, particle_interactions=patch):
-                return step_module.make_step(model, rebuild=False)(p, s)
-        return ps.stepped(step, args.inner)
-
-    fns = {"one chain": timed(whole), **{f"{k} chunks": timed(chunked(k, whole)) for k in args.chunks}}
-    ref = fns["one chain"](sim.params, state)
-    res = ps.interleaved(fns, (sim.params, state), args.repeats, {k: args.inner for k in fns})
-    print(f"{model.n} disks, {args.precision}, {args.inner} steps per call, {args.repeats} rounds; "
-          f"load {ps.host.load_average()}")
-    for name, v in res.items():
-        drift = float(jnp.max(jnp.abs(fns[name](sim.params, state).position - ref.position)))
-        print(f"{name:>10}: wall {v['wall'] * 1e3:.3f} ms ({v['wall_min'] * 1e3:.3f}-{v['wall_max'] * 1e3:.3f}), "
-              f"CPU {v['cpu'] * 1e3:.3f} ms; positions off by {drift:.2g} m")
+    variants = {"one chain": whole, **{f"{k} chunks": chunked(k, whole) for k in args.chunks}}
+    print(f"{args.precision}:", "\n".join(ps.ab_pair_interactions(model, sim.params, state, variants, args.inner,
+                                                                 args.repeats)))
     return 0
 
 

@@ -56,14 +56,15 @@ import box2d  # noqa: E402
 import machine as host  # noqa: E402
 
 
-def load(precision: str, steps: int):
-    """The peer scene as a built :class:`~jaxdraw.engine.model.Simulation`."""
+def load(precision: str, steps: int, width_scale: float = 1.0):
+    """The peer scene (``width_scale`` times as wide, as ``box2d.py --scales``) as a built
+    :class:`~jaxdraw.engine.model.Simulation`."""
     from jaxdraw.engine import model as model_lib
     from jaxdraw.engine.scenefile import load_scene
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "box2d.toml"
-        path.write_text(box2d.scene_to_toml(box2d.build_scene(steps, precision)))
+        path.write_text(box2d.scene_to_toml(box2d.build_scene(steps, precision, width_scale)))
         return model_lib.build(load_scene(path))
 
 
@@ -185,6 +186,34 @@ def stepped(step, steps: int):
     import jax
 
     return jax.jit(lambda p, s: jax.lax.fori_loop(0, steps, lambda t, s: step(p, s), s))
+
+
+def ab_pair_interactions(model, params, state, variants: dict, inner: int, repeats: int) -> list[str]:
+    """A/B of ``particle_interactions`` stand-ins ({name: function}, the first the reference):
+    the step without a rebuild, ``repeats`` interleaved rounds of ``inner`` steps per call
+    (:func:`interleaved`). Returns printable lines: wall and CPU time per step, and how far
+    each variant's positions lie from the first's after ``inner`` steps."""
+    import jax.numpy as jnp
+
+    from jaxdraw.engine import step as step_module
+
+    def timed(patch):
+        def step(p, s):
+            with _patched(step_module, particle_interactions=patch):
+                return step_module.make_step(model, rebuild=False)(p, s)
+        return stepped(step, inner)
+
+    fns = {name: timed(fn) for name, fn in variants.items()}
+    first = next(iter(fns.values()))
+    ref = first(params, state)
+    res = interleaved(fns, (params, state), repeats, {k: inner for k in fns})
+    pairs = int((state.contacts.j < model.n).sum())
+    lines = [f"{model.n} disks, {pairs} pairs, {inner} steps per call, {repeats} rounds; load {host.load_average()}"]
+    for name, v in res.items():
+        drift = float(jnp.max(jnp.abs(fns[name](params, state).position - ref.position)))
+        lines.append(f"{name:>12}: wall {v['wall'] * 1e3:.3f} ms ({v['wall_min'] * 1e3:.3f}-{v['wall_max'] * 1e3:.3f}), "
+                     f"CPU {v['cpu'] * 1e3:.3f} ms; positions off by {drift:.2g} m")
+    return lines
 
 
 def rebuild_parts(model):
