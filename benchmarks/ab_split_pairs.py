@@ -8,7 +8,13 @@ without a rebuild is timed as it is and with each ``--chunks`` count, ``--repeat
 ``--inner`` steps in one compiled loop (``profile_step.interleaved``). Prints wall and CPU time per step
 and how far the positions drift apart after ``--inner`` steps (another order of summation).
 
+With ``--whole``, whole runs instead: the scene's 20,000 steps from its start (the pile's collapse,
+rebuilds included), one chain and each ``--chunks`` count by turns in one process, ``--repeats``
+rounds; prints particle-steps per second and rebuilds of each run. ``--width-scale`` widens the box
+as ``box2d.py --scales`` does.
+
     python benchmarks/ab_split_pairs.py [--precision float32] [--chunks 2 4 8 16] [--settle 6000]
+    python benchmarks/ab_split_pairs.py --whole [--chunks 4] [--repeats 3] [--width-scale 1]
 """
 
 from __future__ import annotations
@@ -48,6 +54,31 @@ def chunked(k: int, whole):
     return particle_interactions
 
 
+def whole_runs(args) -> int:
+    """Whole runs of the scene, one chain and each chunk count by turns (see the module's docstring)."""
+    import os
+    import tempfile
+
+    from jaxdraw.engine import runner
+    from jaxdraw.engine import step as step_module
+    from jaxdraw.engine.scenefile import load_scene
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "box2d.toml"
+        path.write_text(ps.box2d.scene_to_toml(ps.box2d.build_scene(20000, args.precision, args.width_scale)))
+        scene = load_scene(path)
+    whole = step_module.particle_interactions
+    variants = {"one chain": whole, **{f"{k} chunks": chunked(k, whole) for k in args.chunks}}
+    for round_ in range(args.repeats):
+        for name, fn in variants.items():
+            with ps._patched(step_module, particle_interactions=fn):
+                summary = runner.run(scene, progress=False).summary
+            print(f"round {round_}, {name:>10}: {summary['particles']} disks, {args.precision}, "
+                  f"{summary['particle_steps_per_second']:.3g} particle-steps/s, {summary['list_rebuilds']} rebuilds; "
+                  f"load {os.getloadavg()[0]:.2f}", flush=True)
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--precision", default="float32", choices=["float32", "float64"])
@@ -55,11 +86,15 @@ def main(argv=None) -> int:
     ap.add_argument("--settle", type=int, default=6000)
     ap.add_argument("--inner", type=int, default=100)
     ap.add_argument("--repeats", type=int, default=11)
+    ap.add_argument("--whole", action="store_true", help="time whole runs by turns, not the step")
+    ap.add_argument("--width-scale", type=float, default=1.0, help="the box this many times as wide")
     args = ap.parse_args(argv)
 
     from jaxdraw.engine import step as step_module
 
-    sim = ps.load(args.precision, 20000)
+    if args.whole:
+        return whole_runs(args)
+    sim = ps.load(args.precision, 20000, args.width_scale)
     model, state, _ = ps.settle(sim.model, sim.params, sim.state, args.settle)
     whole = step_module.particle_interactions
     variants = {"one chain": whole, **{f"{k} chunks": chunked(k, whole) for k in args.chunks}}
