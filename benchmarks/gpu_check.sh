@@ -41,6 +41,7 @@ cat "$out/devices.txt"
     >"$out/compensated.txt" 2>&1 || failed=$((failed + 1))
 tail -n 3 "$out/compensated.txt"
 work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
 # shellcheck disable=SC2086
 "$py" benchmarks/box2d.py $sweep --steps "$steps" --skip-lammps --precision float32 --out "$work/sweep" \
     >"$work/sweep.log" 2>&1 || failed=$((failed + 1))

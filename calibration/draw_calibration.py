@@ -130,6 +130,8 @@ def _calibrate(scene, fit, against, out, runner: dict, *, method, seeds, max_dra
         raise CalibrationInputError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     if method == "gradient":
         raise CalibrationInputError(draw_gradient.refusal(list(fit)))
+    if twin_seeds is not None and not against.startswith("twin:"):
+        raise CalibrationInputError(f"twin_seeds are the seeds of a twin's data; against {against!r} makes none")
     if isinstance(scene, str):
         if scene not in scenes.SETUPS:
             raise CalibrationInputError(f"unknown scene {scene!r}; choose one of {', '.join(scenes.SETUPS)}")

@@ -397,4 +397,6 @@ def test_twin_data_seeds_default_to_the_fit_s_plus_the_offset_or_are_given(tmp_p
     for bad in ((2000,), (1, 2000)):
         with pytest.raises(CalibrationInputError, match=r"two or more seeds of their own.*fit's \[0, 1\]"):
             draw_calibration.calibrate(*args, seeds=(0, 1), workers=1, twin_seeds=bad)
+    with pytest.raises(CalibrationInputError, match="twin_seeds are the seeds of a twin's data"):
+        draw_calibration.calibrate(tiny_setup(), ["friction"], "paper", tmp_path, workers=1, twin_seeds=(5, 6))
     assert len(asked) == 2
