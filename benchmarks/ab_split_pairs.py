@@ -57,16 +57,11 @@ def chunked(k: int, whole):
 def whole_runs(args) -> int:
     """Whole runs of the scene, one chain and each chunk count by turns (see the module's docstring)."""
     import os
-    import tempfile
 
     from jaxdraw.engine import runner
     from jaxdraw.engine import step as step_module
-    from jaxdraw.engine.scenefile import load_scene
 
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "box2d.toml"
-        path.write_text(ps.box2d.scene_to_toml(ps.box2d.build_scene(20000, args.precision, args.width_scale)))
-        scene = load_scene(path)
+    scene = ps.peer_scene(args.precision, 20000, args.width_scale)
     whole = step_module.particle_interactions
     variants = {"one chain": whole, **{f"{k} chunks": chunked(k, whole) for k in args.chunks}}
     for round_ in range(args.repeats):

@@ -38,7 +38,7 @@ for p in (str(HERE), str(HERE.parent)):
 import profile_step as ps  # noqa: E402
 
 
-def split_pairs(whole, mesh, walls: bool = False):
+def split_pairs(whole, mesh):
     """``particle_interactions`` with the pair list split over ``mesh``'s axis ``"pairs"``."""
     import jax
     from jax.sharding import PartitionSpec as P

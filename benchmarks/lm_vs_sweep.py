@@ -32,12 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
+from calibrate_draw import _pairs  # benchmarks/calibrate_draw.py: the script runs from this folder
 from calibration import draw_calibration
 from jaxdraw.draw import scenes
-
-
-def _pairs(text):
-    return {k: float(v) for k, v in (p.split("=") for p in text.split(","))}
 
 
 def _errors(record: dict, problem, truth: dict) -> tuple[dict, dict]:
@@ -107,7 +104,7 @@ def main():
     runs = [("lm", None)] + [("sweep", int(k)) for k in sorted((int(k) for k in args.points.split(",")), reverse=True)]
     out = dict(args=vars(args), load_before=os.getloadavg(), started=time.strftime("%Y-%m-%d %H:%M:%S %Z"), rows=[])
     for method, points in runs:
-        label = "lm central" if (method == "lm" and args.central) else "lm" if method == "lm" else f"sweep {points}^{len(fit)}"
+        label = f"sweep {points}^{len(fit)}" if points else "lm central" if args.central else "lm"
         for r in range(1, args.realisations + 1):
             data_seeds = [1000 * r + s for s in seeds]
             t0 = time.perf_counter()

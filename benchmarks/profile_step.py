@@ -56,16 +56,22 @@ import box2d  # noqa: E402
 import machine as host  # noqa: E402
 
 
-def load(precision: str, steps: int, width_scale: float = 1.0):
-    """The peer scene (``width_scale`` times as wide, as ``box2d.py --scales``) as a built
-    :class:`~jaxdraw.engine.model.Simulation`."""
-    from jaxdraw.engine import model as model_lib
+def peer_scene(precision: str, steps: int, width_scale: float = 1.0):
+    """The peer scene (``width_scale`` times as wide, as ``box2d.py --scales``) as a
+    :class:`~jaxdraw.engine.scene.Scene`, read back from its scene file."""
     from jaxdraw.engine.scenefile import load_scene
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "box2d.toml"
         path.write_text(box2d.scene_to_toml(box2d.build_scene(steps, precision, width_scale)))
-        return model_lib.build(load_scene(path))
+        return load_scene(path)
+
+
+def load(precision: str, steps: int, width_scale: float = 1.0):
+    """:func:`peer_scene` as a built :class:`~jaxdraw.engine.model.Simulation`."""
+    from jaxdraw.engine import model as model_lib
+
+    return model_lib.build(peer_scene(precision, steps, width_scale))
 
 
 def settle(model, params, state, steps: int, chunk: int = 2000):
