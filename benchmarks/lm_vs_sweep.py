@@ -12,13 +12,15 @@ the truth over the realisations on each parameter's scale (decades for a log
 one), the mean stated standard error, and how often the truth lay within two
 of them. A grid's members serve every realisation, so only the LM's and the
 data's members are new per realisation; the counts are per fit all the same,
-as a user with one data set pays them.
+as a user with one data set pays them. With --new-fit-seeds the fit seeds are drawn anew as well
+(1000 r + 500 + s), so that the errors include the fit seeds' scatter, which a stated error claims
+to cover: a grid's members then serve one realisation only.
 
     python benchmarks/lm_vs_sweep.py [--folder DIR] [--setup benchmarks/shallow_tiny.json]
         [--max-draws 5] [--seeds 0,1,2,3] [--fit draw_damping,bond_modulus]
         [--truth draw_damping=0.5,bond_modulus=1e4] [--start draw_damping=0.8,bond_modulus=1e3]
         [--bounds draw_damping=0.1:0.9,bond_modulus=1e2:1e6] [--step 0.125] [--central]
-        [--targets draw_mass,barrier_sag] [--iterations 8] [--realisations 5] [--points 17,9,5]
+        [--targets draw_mass,barrier_sag] [--iterations 8] [--realisations 5] [--points 17,9,5] [--new-fit-seeds]
         [--workers 2] [--out FILE.json]
 """
 
@@ -87,10 +89,13 @@ def main():
     ap.add_argument("--bounds", default="draw_damping=0.1:0.9,bond_modulus=1e2:1e6")
     ap.add_argument("--step", type=float, default=0.125)
     ap.add_argument("--central", action="store_true")
+    ap.add_argument("--new-fit-seeds", action="store_true",
+                    help="fit seeds 1000 r + 500 + s for realisation r, so that the model's seed scatter varies "
+                         "too (every fit runs new members, a grid's as well)")
     ap.add_argument("--targets", default="draw_mass,barrier_sag")
     ap.add_argument("--iterations", type=int, default=8)
     ap.add_argument("--realisations", type=int, default=5)
-    ap.add_argument("--points", default="17,9,5", help="grid points per parameter, one sweep each")
+    ap.add_argument("--points", default="17,9,5", help="grid points per parameter, one sweep each ('' for none)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
 
@@ -99,22 +104,24 @@ def main():
     bounds = {k: tuple(float(x) for x in v.split(":")) for k, v in (b.split("=") for b in args.bounds.split(","))}
     seeds = tuple(int(s) for s in args.seeds.split(","))
     scene = draw_calibration.setup_from_json(args.setup, scenes.setup(args.scene)) if args.setup else args.scene
-    common = dict(seeds=seeds, max_draws=args.max_draws, bounds=bounds, workers=args.workers,
+    common = dict(max_draws=args.max_draws, bounds=bounds, workers=args.workers,
                   targets=args.targets.split(","))
-    runs = [("lm", None)] + [("sweep", int(k)) for k in sorted((int(k) for k in args.points.split(",")), reverse=True)]
+    grids = sorted((int(k) for k in args.points.split(",") if k.strip()), reverse=True)
+    runs = [("lm", None)] + [("sweep", k) for k in grids]
     out = dict(args=vars(args), load_before=os.getloadavg(), started=time.strftime("%Y-%m-%d %H:%M:%S %Z"), rows=[])
     for method, points in runs:
         label = f"sweep {points}^{len(fit)}" if points else "lm central" if args.central else "lm"
         for r in range(1, args.realisations + 1):
             data_seeds = [1000 * r + s for s in seeds]
+            fit_seeds = [1000 * r + 500 + s for s in seeds] if args.new_fit_seeds else list(seeds)
             t0 = time.perf_counter()
             result, problem = draw_calibration.calibrate(
                 scene, fit, "twin:" + args.truth, Path(args.folder), method=method, start=_pairs(args.start),
                 step=args.step, central=args.central, iterations=args.iterations, points=points or 5,
-                twin_seeds=data_seeds, **common)
+                twin_seeds=data_seeds, seeds=fit_seeds, **common)
             rec = result.record()
             err, stated = _errors(rec, problem, truth)
-            row = dict(method=label, realisation=r, data_seeds=data_seeds, params=rec["params"], error=err,
+            row = dict(method=label, realisation=r, data_seeds=data_seeds, fit_seeds=fit_seeds, params=rec["params"], error=err,
                        stated=stated, simulations=rec["simulations"], wall_seconds=rec["wall_seconds"],
                        status=rec["status"], chi2=rec["chi2"], dof=rec["dof"], seconds=time.perf_counter() - t0,
                        load=os.getloadavg())

@@ -30,12 +30,19 @@ says so per parameter.
 
 Uncertainty: residuals are (mean over seeds - reference) / sigma, sigma the
 standard error of that mean from the seed scatter (plus the reference's own
-error and a resolution floor), so the covariance of the internal parameters
-is (J^T J)^-1, times chi^2 / dof where that exceeds 1 (a misfit the scatter
-does not explain widens it): the spread of the fit over repetitions with
-other seeds, the seed scatter of data and model included, to first order
-over the step. It leaves out the chaos left in the secant and the
-correlation between one member's draws. Standard errors are given in the
+error and a resolution floor). A member's numbers are correlated from draw
+to draw (the mass drawn accumulates, the barrier carries its sag over), so
+the residuals' errors have a covariance, not just the weights' variances:
+:func:`calibration.draw_objectives.scatter_covariance`, pooled over the seeds
+at the fitted point and its steps (a twin's data add their own sigma,
+correlated as the members are). The covariance of the internal parameters
+is the least squares' sandwich H^-1 J^T C J H^-1 (H = J^T J, C that
+covariance over sigma sigma^T; H^-1 alone when the errors are
+independent), times chi^2 over its expectation
+where that exceeds 1 (a misfit the scatter does not explain widens it):
+the spread of the fit over repetitions with other seeds, the seed scatter
+of data and model included, to first order over the step. It leaves out
+the chaos left in the secant. Standard errors are given in the
 parameters' own units (the delta method for log-scale ones) and, for
 log-scale ones, of log10 (``DrawFit.stderr_log10``).
 """
@@ -203,13 +210,21 @@ def _external_stderr(parameters, u, cov_u) -> tuple[dict, list, dict]:
     return stderr, [[float(c) for c in row] for row in corr], log10
 
 
-def _covariance(jacobian: np.ndarray, chi2: float, dof: int) -> np.ndarray:
+def _covariance(jacobian: np.ndarray, noise: np.ndarray, chi2: float) -> np.ndarray:
+    """The covariance of the internal parameters of a weighted least squares
+    whose residuals' errors have the covariance ``noise`` [K, K] (the identity
+    when they are independent with the weights' sigma): the sandwich
+    H^-1 J^T noise J H^-1, H = J^T J, times chi^2 over its expectation
+    trace((I - J H^-1 J^T) noise) where that exceeds 1 (K - n for the
+    identity: a misfit the scatter does not explain widens it)."""
     jtj = jacobian.T @ jacobian
     try:
-        cov = np.linalg.inv(jtj)
+        inv = np.linalg.inv(jtj)
     except np.linalg.LinAlgError:
-        cov = np.full(jtj.shape, np.inf)
-    return cov * max(1.0, chi2 / dof) if dof > 0 else cov
+        return np.full(jtj.shape, np.inf)
+    cov = inv @ jacobian.T @ noise @ jacobian @ inv
+    expected = float(np.trace((np.eye(len(noise)) - jacobian @ inv @ jacobian.T) @ noise))
+    return cov * max(1.0, chi2 / expected) if expected > 0 else cov
 
 
 def _missing(vectors: np.ndarray, targets) -> str:
@@ -287,8 +302,8 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
             # Common random numbers: each seed's difference, then their mean.
             ahead, behind = (vecs[1:n + 1], vecs[n + 1:]) if central else (vecs[1:], vecs[:1])
             J = np.nanmean(ahead - behind, axis=1).T / h[None, :] / sigma[:, None]
-            cache[key] = (r, J, u, centre)
-        r, J, _, _ = cache[key]
+            cache[key] = (r, J, u, centre, vecs)
+        r, J = cache[key][:2]
         return r, J
 
     f64 = jax.ShapeDtypeStruct
@@ -309,10 +324,13 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
     solve = levenberg_marquardt(lambda u, data: residual(u), [p.name for p in pars], config)
     result = jax.jit(solve)(jnp.asarray(u0), None, jnp.zeros(K))
     u = np.asarray(result.params)
-    r, J, u, centre = cache[tuple(np.round(u, 12))]
+    r, J, u, centre, vecs = cache[tuple(np.round(u, 12))]
     start_centre = cache[tuple(np.round(u0, 12))][3]
     chi2, dof = float(np.sum(r**2)), K - n
-    cov = _covariance(J, chi2, dof)
+    # The residuals' errors, correlated from draw to draw: the seed scatter at the fitted point and its steps.
+    sigma = state["sigma"]
+    noise = objectives.scatter_covariance(problem.targets, vecs, S) / np.outer(sigma, sigma)
+    cov = _covariance(J, noise, chi2)
     stderr, corr, log10 = _external_stderr(pars, u, cov)
     status = Status(int(result.status)).message
     return DrawFit("lm", {p.name: p.external(x) for p, x in zip(pars, u)}, stderr, corr, int(result.iterations),

@@ -50,7 +50,8 @@ from calibration.lm import CalibrationInputError
 from jaxdraw.draw import paper
 
 __all__ = ["KINDS", "TWIN_KINDS", "TWIN_DEFAULTS", "Observables", "Target", "observables", "member_vector",
-           "paper_targets", "csv_targets", "twin_kinds", "twin_targets", "scatter_sigma"]
+           "paper_targets", "csv_targets", "twin_kinds", "twin_targets", "scatter_covariance",
+           "scatter_sigma"]
 
 KINDS = ("height", "relative_height", "draw_mass", "top_mass", "boundary", "barrier_sag")
 # What a twin experiment can compare (its data are the DEM's own draws).
@@ -130,7 +131,10 @@ class Target:
     ore radius for heights, one disk's mass for masses). column_height: for
     ``boundary``, the column height [m] at which the boundary is taken.
     relative: ``boundary``'s heights, half-widths and column height are over
-    the model's height. label: for reports.
+    the model's height. label: for reports. correlated: value and sigma
+    are a mean over DEM members and its standard error (a twin's data), so
+    their errors correlate from number to number as the members' do
+    (:func:`scatter_covariance`); False for measured tables.
     """
 
     kind: str
@@ -141,6 +145,7 @@ class Target:
     column_height: float = math.nan
     relative: bool = False
     label: str = ""
+    correlated: bool = False
 
     def __post_init__(self):
         if self.kind not in KINDS:
@@ -306,22 +311,43 @@ def twin_targets(per_seed: Sequence[Observables], setup, masses: int = 8,
                                         "written before draws.csv had it?)")
         out.append(dataclasses.replace(t, value=values.mean(axis=0),
                                        sigma=values.std(axis=0, ddof=1) / math.sqrt(len(per_seed)),
-                                       label=f"twin {kind}"))
+                                       label=f"twin {kind}", correlated=True))
     return out
 
 
-def scatter_sigma(targets: Sequence[Target], per_seed: np.ndarray, seeds: int) -> np.ndarray:
-    """The standard errors [K] of the least squares: of the mean over ``seeds`` members.
+def scatter_covariance(targets: Sequence[Target], per_seed: np.ndarray, seeds: int) -> np.ndarray:
+    """The covariance [K, K] of the errors of the least squares: of the mean over
+    ``seeds`` members, less the reference.
 
     per_seed: [P, S, K] member vectors at P parameter points with S seeds
-    each; the scatter between seeds is pooled over the points (NaN left out).
-    sigma^2 = s^2 / seeds + reference sigma^2 + floor^2.
+    each; the scatter between seeds is pooled over the points, pair by pair
+    of numbers (NaN left out). A member's numbers are correlated: the mass
+    drawn is accumulated from draw to draw, and the barrier carries its sag
+    over. Covariance = C / seeds + the reference's + floor^2 on the
+    diagonal, with C the pooled covariance between seeds; the reference's
+    is sigma^2 on the diagonal, and for a target made by the DEM
+    (``Target.correlated``, a twin's data) sigma_i sigma_j times the
+    members' correlation between those numbers.
     """
     per_seed = np.asarray(per_seed, float)
-    dev = per_seed - np.nanmean(per_seed, axis=1, keepdims=True)
-    counts = np.sum(np.isfinite(per_seed), axis=1) - 1  # [P, K] degrees of freedom
-    dof = np.maximum(np.sum(np.maximum(counts, 0), axis=0), 1)
-    s2 = np.nansum(dev**2, axis=(0, 1)) / dof
+    finite = np.isfinite(per_seed)
+    dev = np.where(finite, per_seed - np.nanmean(per_seed, axis=1, keepdims=True), 0.0)
+    both = np.einsum("psi,psj->pij", finite.astype(float), finite.astype(float))  # seeds giving both numbers
+    dof = np.maximum(np.sum(np.maximum(both - 1, 0), axis=0), 1)
+    C = np.einsum("psi,psj->ij", dev, dev) / dof
+    sd = np.sqrt(np.diag(C))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = np.where(np.outer(sd, sd) > 0, C / np.outer(sd, sd), 0.0)
+    np.fill_diagonal(corr, 1.0)
     ref = np.concatenate([t.sigma for t in targets])
+    made = np.concatenate([np.full(t.value.size, t.correlated) for t in targets])
     floor = np.concatenate([np.full(t.value.size, t.floor) for t in targets])
-    return np.sqrt(s2 / seeds + ref**2 + floor**2)
+    reference = np.where(np.outer(made, made), corr, np.eye(ref.size)) * np.outer(ref, ref)
+    return C / seeds + reference + np.diag(floor**2)
+
+
+def scatter_sigma(targets: Sequence[Target], per_seed: np.ndarray, seeds: int) -> np.ndarray:
+    """The standard errors [K] of the least squares, the weights' denominators:
+    sqrt of the diagonal of :func:`scatter_covariance`, sigma^2 = s^2 / seeds
+    + reference sigma^2 + floor^2."""
+    return np.sqrt(np.diag(scatter_covariance(targets, per_seed, seeds)))

@@ -118,6 +118,53 @@ def test_scatter_sigma_is_the_standard_error_of_the_seed_mean():
     assert np.allclose(draw_objectives.scatter_sigma([t], per_seed, 2), expected)
 
 
+def _accumulated(rng, shape, step_sd=1.0):
+    """Numbers accumulated from independent increments, as the mass drawn after each draw."""
+    return np.cumsum(rng.normal(0.0, step_sd, shape), axis=-1)
+
+
+def test_scatter_covariance_pools_the_correlation_between_draws():
+    # Accumulated sums of K unit increments: covariance min(i, j) between numbers i and j (1-based).
+    rng = np.random.default_rng(5)
+    K, S = 4, 4000
+    per_seed = _accumulated(rng, (2, S, K)) + np.array([[[0.0]], [[7.0]]])  # two points, their own means
+    t = draw_objectives.Target("draw_mass", np.arange(1, K + 1), np.zeros(K), np.full(K, 0.5), 0.1)
+    cov = draw_objectives.scatter_covariance([t], per_seed, S)
+    exact = np.minimum.outer(np.arange(1, K + 1), np.arange(1, K + 1)) / S
+    assert np.allclose(cov - np.diag(np.full(K, 0.5**2 + 0.1**2)), exact, atol=0.06 / S)
+    assert np.allclose(np.sqrt(np.diag(cov)), draw_objectives.scatter_sigma([t], per_seed, S))
+    # A twin's data are DEM members too: their standard errors correlate as the members' numbers do.
+    twin = dataclasses.replace(t, correlated=True)
+    ctwin = draw_objectives.scatter_covariance([twin], per_seed, S)
+    corr = exact / np.sqrt(np.outer(np.diag(exact), np.diag(exact)))
+    assert np.allclose(ctwin - exact - np.diag(np.full(K, 0.1**2)), corr * 0.5**2, atol=0.01)
+    # A failed member (NaN) leaves its seed out of the pairs it spoils, and nothing else.
+    spoiled = per_seed.copy()
+    spoiled[0, 0, 2] = np.nan
+    c2 = draw_objectives.scatter_covariance([t], spoiled, S)
+    assert np.all(np.isfinite(c2)) and np.allclose(c2, cov, atol=0.1 / S)
+
+
+def test_the_fit_covariance_is_the_spread_of_least_squares_under_correlated_errors():
+    # A linear least squares r = J u - e with errors e ~ N(0, noise): the estimate's spread is the
+    # sandwich H^-1 J^T noise J H^-1; (J^T J)^-1 alone, right for independent errors, is too small here.
+    rng = np.random.default_rng(11)
+    K = 8
+    J = np.column_stack([np.arange(1, K + 1) / K, np.ones(K)])
+    walk = np.minimum.outer(np.arange(1, K + 1), np.arange(1, K + 1)).astype(float)  # accumulated numbers
+    noise = walk / np.sqrt(np.outer(np.diag(walk), np.diag(walk)))  # their correlation: each weight 1 / sigma
+    e = rng.multivariate_normal(np.zeros(K), noise, size=40000)
+    u = np.linalg.lstsq(J, e.T, rcond=None)[0].T
+    spread = np.cov(u.T)
+    cov = draw_fit._covariance(J, noise, chi2=0.0)
+    assert np.allclose(cov, spread, rtol=0.03, atol=1e-3 * np.abs(spread).max())
+    independent = draw_fit._covariance(J, np.eye(K), chi2=0.0)
+    assert np.allclose(independent, np.linalg.inv(J.T @ J))
+    assert independent[1, 1] < 0.7 * spread[1, 1]  # the level: every error shares the early draws' part
+    # A misfit the errors do not explain widens it by chi^2 over its expectation (K - n when independent).
+    assert np.allclose(draw_fit._covariance(J, np.eye(K), chi2=3.0 * (K - 2)), 3.0 * independent)
+    assert np.allclose(draw_fit._covariance(J, np.eye(K), chi2=0.5 * (K - 2)), independent)
+
 def test_user_csv_targets_and_bad_files(tmp_path):
     s = tiny_setup()
     f = tmp_path / "mine.csv"
@@ -399,6 +446,37 @@ def test_central_differences_are_cut_at_the_bounds(tmp_path, monkeypatch):
     centre, plus, minus = seen[0]
     assert centre == pytest.approx(1e9) and plus == pytest.approx(1e9)  # no step past the upper bound
     assert minus == pytest.approx(10 ** 8.6)  # 0.1 of the 4 decades below
+
+
+def test_the_stated_error_counts_the_correlation_between_draws(tmp_path, monkeypatch):
+    # A stand-in whose numbers after draws 1-4 rise with log10 of the modulus, and whose seeds
+    # differ by offsets accumulated from draw to draw (as the mass drawn does), their mean zero.
+    params = draw_params.parameters(["bond_modulus"], scenes.quick_setup(), {"bond_modulus": (1e5, 1e9)})
+    slope = np.array([1.0, 2.0, 3.0, 4.0])
+    offsets = np.cumsum([[0.3, 0.2, -0.1, 0.2], [-0.3, -0.2, 0.1, -0.2],
+                         [0.1, 0.3, 0.2, -0.1], [-0.1, -0.3, -0.2, 0.1]], axis=1)  # seeds 0-3
+
+    def numbers(modulus, seed):
+        return slope * math.log10(modulus) + offsets[seed]
+
+    truth = 2e7
+    target = draw_objectives.Target("draw_mass", np.arange(1, 5), slope * math.log10(truth), np.zeros(4), 0.0)
+    problem = draw_fit.Problem(scenes.quick_setup(), tuple(params), (target,), (0, 1, 2, 3), tmp_path)
+
+    def run(self, points):
+        self.keys.update((tuple(np.round(u, 12)), s) for _, u in points for s in problem.seeds)
+        return np.array([[numbers(self.values(u)["bond_modulus"], s) for s in problem.seeds] for _, u in points])
+
+    monkeypatch.setattr(draw_fit.Evaluator, "run", run)
+    fit = draw_fit.fit_lm(problem, {"bond_modulus": 1e6}, step=0.1, max_iterations=30)
+    assert fit.params["bond_modulus"] == pytest.approx(truth, rel=1e-6)
+    # By hand: the seeds' covariance C, sigma^2 = diag(C) / 4, and the sandwich of the one parameter.
+    C = offsets.T @ offsets / 3
+    sigma = np.sqrt(np.diag(C) / 4)
+    j = slope / sigma
+    sandwich = math.sqrt(j @ (C / 4 / np.outer(sigma, sigma)) @ j) / (j @ j)
+    assert fit.stderr_log10["bond_modulus"] == pytest.approx(sandwich, rel=1e-6)
+    assert fit.stderr_log10["bond_modulus"] > 1.5 / math.sqrt(j @ j)  # what independent draws would state
 
 
 def test_twin_data_seeds_default_to_the_fit_s_plus_the_offset_or_are_given(tmp_path, monkeypatch):
