@@ -29,7 +29,7 @@ operations and bytes accessed per step, per disk.
 Usage::
 
     python benchmarks/profile_step.py [--precision float32] [--settle 20000]
-                                      [--repeats 7] [--inner 20] [--json FILE]
+                                      [--repeats 7] [--inner 20] [--width-scale 1] [--json FILE]
 
 It prints a Markdown table; ``--json`` writes every number.
 """
@@ -305,19 +305,19 @@ def interleaved(fns: dict, args, repeats: int, per: dict) -> dict:
     return {k: _summary(wall[k], cpu[k], per[k]) for k in fns}
 
 
-def profile(precision: str, settle_steps: int, repeats: int, inner: int) -> dict:
+def profile(precision: str, settle_steps: int, repeats: int, inner: int, width_scale: float = 1.0) -> dict:
     import jax
 
     from jaxdraw.engine.lists import rebuild_lists
     from jaxdraw.engine.rollout import advance_steps
 
-    sim = load(precision, box2d.DEFAULT_STEPS)
+    sim = load(precision, box2d.DEFAULT_STEPS, width_scale)
     model, params, state = sim.model, sim.params, sim.state
     rebuilds0 = int(state.lists.rebuilds)
     model, state, seconds = settle(model, params, state, settle_steps)
     rebuilds = int(state.lists.rebuilds) - rebuilds0
     n = model.n
-    out = dict(precision=precision, particles=n, settle_steps=settle_steps, settle_seconds=seconds,
+    out = dict(precision=precision, width_scale=width_scale, particles=n, settle_steps=settle_steps, settle_seconds=seconds,
                stepping_seconds_per_step=seconds / settle_steps,
                rebuilds=rebuilds, steps_per_rebuild=settle_steps / max(rebuilds, 1),
                pairs=int((state.contacts.j < n).sum()),
@@ -418,9 +418,11 @@ def main(argv=None) -> int:
     ap.add_argument("--settle", type=int, default=box2d.DEFAULT_STEPS, help="steps run before the parts are timed")
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--inner", type=int, default=20, help="calls of a part inside one timed call")
+    ap.add_argument("--width-scale", type=float, default=1.0,
+                    help="the scene this many times as wide (box2d.py --scales: 4 gives ~30k disks, 16 ~120k)")
     ap.add_argument("--json", type=Path, help="write every number here")
     args = ap.parse_args(argv)
-    r = profile(args.precision, args.settle, args.repeats, args.inner)
+    r = profile(args.precision, args.settle, args.repeats, args.inner, args.width_scale)
     print(report(r))
     if args.json:
         args.json.write_text(json.dumps(r, indent=2))

@@ -33,9 +33,10 @@ standard error of that mean from the seed scatter (plus the reference's own
 error and a resolution floor). A member's numbers are correlated from draw
 to draw (the mass drawn accumulates, the barrier carries its sag over), so
 the residuals' errors have a covariance, not just the weights' variances:
-:func:`calibration.draw_objectives.scatter_covariance`, pooled over the seeds
-at the fitted point and its steps (a twin's data add their own sigma,
-correlated as the members are). The covariance of the internal parameters
+:func:`calibration.draw_objectives.scatter_covariance`, the seeds' variances
+at the fitted point and its steps, their correlation pooled over every
+point the fit ran (a twin's data add their own sigma, correlated as the
+members are). The covariance of the internal parameters
 is the least squares' sandwich H^-1 J^T C J H^-1 (H = J^T J, C that
 covariance over sigma sigma^T; H^-1 alone when the errors are
 independent), times chi^2 over its expectation
@@ -327,9 +328,11 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
     r, J, u, centre, vecs = cache[tuple(np.round(u, 12))]
     start_centre = cache[tuple(np.round(u0, 12))][3]
     chi2, dof = float(np.sum(r**2)), K - n
-    # The residuals' errors, correlated from draw to draw: the seed scatter at the fitted point and its steps.
+    # The residuals' errors, correlated from draw to draw: the seeds' variances at the fitted point and its
+    # steps, their correlation pooled over every point the fit ran.
     sigma = state["sigma"]
-    noise = objectives.scatter_covariance(problem.targets, vecs, S) / np.outer(sigma, sigma)
+    every = np.concatenate([v[4] for v in cache.values()])
+    noise = objectives.scatter_covariance(problem.targets, vecs, S, pooled=every) / np.outer(sigma, sigma)
     cov = _covariance(J, noise, chi2)
     stderr, corr, log10 = _external_stderr(pars, u, cov)
     status = Status(int(result.status)).message

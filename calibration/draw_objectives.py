@@ -50,8 +50,8 @@ from calibration.lm import CalibrationInputError
 from jaxdraw.draw import paper
 
 __all__ = ["KINDS", "TWIN_KINDS", "TWIN_DEFAULTS", "Observables", "Target", "observables", "member_vector",
-           "paper_targets", "csv_targets", "twin_kinds", "twin_targets", "scatter_covariance",
-           "scatter_sigma"]
+           "paper_targets", "csv_targets", "twin_kinds", "twin_targets", "seed_covariance",
+           "correlation", "scatter_covariance", "scatter_sigma"]
 
 KINDS = ("height", "relative_height", "draw_mass", "top_mass", "boundary", "barrier_sag")
 # What a twin experiment can compare (its data are the DEM's own draws).
@@ -315,30 +315,50 @@ def twin_targets(per_seed: Sequence[Observables], setup, masses: int = 8,
     return out
 
 
-def scatter_covariance(targets: Sequence[Target], per_seed: np.ndarray, seeds: int) -> np.ndarray:
-    """The covariance [K, K] of the errors of the least squares: of the mean over
-    ``seeds`` members, less the reference.
+def seed_covariance(per_seed: np.ndarray) -> np.ndarray:
+    """The covariance [K, K] between seeds of a member's K numbers, pooled over
+    P parameter points pair by pair of numbers (NaN left out).
 
-    per_seed: [P, S, K] member vectors at P parameter points with S seeds
-    each; the scatter between seeds is pooled over the points, pair by pair
-    of numbers (NaN left out). A member's numbers are correlated: the mass
-    drawn is accumulated from draw to draw, and the barrier carries its sag
-    over. Covariance = C / seeds + the reference's + floor^2 on the
-    diagonal, with C the pooled covariance between seeds; the reference's
-    is sigma^2 on the diagonal, and for a target made by the DEM
-    (``Target.correlated``, a twin's data) sigma_i sigma_j times the
-    members' correlation between those numbers.
+    per_seed: [P, S, K] member vectors at P points with S seeds each. A
+    member's numbers are correlated: the mass drawn is accumulated from
+    draw to draw, and the barrier carries its sag over.
     """
     per_seed = np.asarray(per_seed, float)
     finite = np.isfinite(per_seed)
     dev = np.where(finite, per_seed - np.nanmean(per_seed, axis=1, keepdims=True), 0.0)
     both = np.einsum("psi,psj->pij", finite.astype(float), finite.astype(float))  # seeds giving both numbers
     dof = np.maximum(np.sum(np.maximum(both - 1, 0), axis=0), 1)
-    C = np.einsum("psi,psj->ij", dev, dev) / dof
-    sd = np.sqrt(np.diag(C))
+    return np.einsum("psi,psj->ij", dev, dev) / dof
+
+
+def correlation(covariance: np.ndarray) -> np.ndarray:
+    """The correlation matrix of ``covariance`` (0 off the diagonal where a variance is 0)."""
+    sd = np.sqrt(np.maximum(np.diag(covariance), 0.0))
     with np.errstate(invalid="ignore", divide="ignore"):
-        corr = np.where(np.outer(sd, sd) > 0, C / np.outer(sd, sd), 0.0)
+        corr = np.where(np.outer(sd, sd) > 0, covariance / np.outer(sd, sd), 0.0)
     np.fill_diagonal(corr, 1.0)
+    return corr
+
+
+def scatter_covariance(targets: Sequence[Target], per_seed: np.ndarray, seeds: int,
+                       pooled: Optional[np.ndarray] = None) -> np.ndarray:
+    """The covariance [K, K] of the errors of the least squares: of the mean over
+    ``seeds`` members, less the reference.
+
+    per_seed: [P, S, K] member vectors (:func:`seed_covariance`) that give
+    the seeds' variances. pooled: optionally [P', S, K] members at more
+    points, whose pooled correlation replaces that of ``per_seed`` (a
+    correlation needs more degrees of freedom than a variance; the
+    calibration pools it over every point it ran). Covariance = C / seeds +
+    the reference's + floor^2 on the diagonal, with C the seeds'
+    covariance; the reference's is sigma^2 on the diagonal, and for a
+    target made by the DEM (``Target.correlated``, a twin's data) sigma_i
+    sigma_j times the members' correlation between those numbers.
+    """
+    C = seed_covariance(per_seed)
+    corr = correlation(C if pooled is None else seed_covariance(pooled))
+    sd = np.sqrt(np.diag(C))
+    C = corr * np.outer(sd, sd)
     ref = np.concatenate([t.sigma for t in targets])
     made = np.concatenate([np.full(t.value.size, t.correlated) for t in targets])
     floor = np.concatenate([np.full(t.value.size, t.floor) for t in targets])

@@ -138,6 +138,13 @@ def test_scatter_covariance_pools_the_correlation_between_draws():
     ctwin = draw_objectives.scatter_covariance([twin], per_seed, S)
     corr = exact / np.sqrt(np.outer(np.diag(exact), np.diag(exact)))
     assert np.allclose(ctwin - exact - np.diag(np.full(K, 0.1**2)), corr * 0.5**2, atol=0.01)
+    # The correlation pooled over more points, the variances of the points given.
+    few = per_seed[:, :3] * np.array([1.0, 2.0, 3.0, 4.0])
+    mixed = draw_objectives.scatter_covariance([t], few, 3, pooled=per_seed) - np.diag(np.full(K, 0.5**2 + 0.1**2))
+    own = draw_objectives.seed_covariance(few) / 3
+    assert np.allclose(np.diag(mixed), np.diag(own))
+    assert np.allclose(draw_objectives.correlation(mixed), corr, atol=0.03)
+    assert not np.allclose(draw_objectives.correlation(own), corr, atol=0.03)
     # A failed member (NaN) leaves its seed out of the pairs it spoils, and nothing else.
     spoiled = per_seed.copy()
     spoiled[0, 0, 2] = np.nan

@@ -276,3 +276,53 @@ def test_a_state_pickled_with_loose_list_fields_unpickles_grouped():
     # and a state pickled now round-trips as it is
     back = pickle.loads(pickle.dumps(saved))
     assert jax.tree_util.tree_structure(back) == jax.tree_util.tree_structure(saved)
+
+
+# ---------------------------------------------------- the pair list in chunks
+
+def _pile(precision):
+    """A 12 x 8 lattice of touching disks under gravity on a floor: every disk in contact."""
+    xs, ys = np.meshgrid(np.arange(12) * 0.0199, 0.0101 + np.arange(8) * 0.0199)
+    return scene_of(
+        [ore(rolling_resistance=0.2, normal_damping=0.1), wall()],
+        {"position": np.column_stack([xs.ravel(), ys.ravel()]).tolist(), "radius": 0.01, "material": "ore"},
+        [{"points": [[-0.05, 0.0], [0.3, 0.0]], "material": "wall"}],
+        gravity=(0.0, -9.81), skin=0.002, precision=precision)
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_the_pair_list_in_chunks_gives_the_same_contacts_and_forces(precision):
+    from jaxdraw.engine import model as model_lib
+
+    sim = simulate.build(_pile(precision))
+    assert sim.model.pair_chunks == model_lib.PAIR_CHUNKS == 1  # one chain unless asked
+    runs = {}
+    for k in (1, 3, 4):
+        model = sim.model.replace(pair_chunks=k)
+        runs[k] = jax.jit(lambda s, m=model: simulate.advance_steps(m, sim.params, s, 200))(sim.state)
+    one = runs[1]
+    assert int((one.contacts.j < sim.model.n).sum()) > 150
+    tol = dict(float32=2e-6, float64=1e-13)[precision]
+    for k in (3, 4):
+        # The same pairs in the same order, the same history to rounding; positions within rounding
+        # of the force sums' order (200 steps of a settled pile, far below the chaos of a flow).
+        np.testing.assert_array_equal(np.asarray(runs[k].contacts.i), np.asarray(one.contacts.i))
+        np.testing.assert_array_equal(np.asarray(runs[k].contacts.j), np.asarray(one.contacts.j))
+        scale = float(np.abs(np.asarray(one.contacts.shear)).max())
+        np.testing.assert_allclose(np.asarray(runs[k].contacts.shear), np.asarray(one.contacts.shear),
+                                   atol=tol * 50 * scale)
+        drift = dict(float32=1e-5, float64=1e-12)[precision] * 0.01  # of a radius, after 200 steps
+        np.testing.assert_allclose(np.asarray(runs[k].position), np.asarray(one.position), atol=drift)
+    # The forces at the start (every neighbour overlapping by 1e-4 m): equal to the rounding of their sums.
+    from jaxdraw.engine import interactions, step as step_lib
+    from jaxdraw.engine.lists import rebuild_lists
+
+    start = rebuild_lists(sim.model, sim.state)
+    table, mass, _, per_r2 = step_lib.contact_inputs(sim.model, sim.params, start)
+    f1, t1, c1 = interactions.particle_interactions(sim.model.replace(pair_chunks=1), table, start, mass, per_r2)
+    f4, t4, c4 = interactions.particle_interactions(sim.model.replace(pair_chunks=4), table, start, mass, per_r2)
+    assert float(np.abs(np.asarray(f1)).max()) > 0
+    np.testing.assert_allclose(np.asarray(f4), np.asarray(f1), atol=tol * 10 * float(np.abs(np.asarray(f1)).max()))
+    np.testing.assert_allclose(np.asarray(t4), np.asarray(t1), atol=tol * 10 * float(np.abs(np.asarray(t1)).max()))
+    for a, b in zip(jax.tree_util.tree_leaves(c4), jax.tree_util.tree_leaves(c1)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))  # the contact law entry by entry

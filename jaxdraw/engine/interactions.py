@@ -160,11 +160,30 @@ def particle_interactions(model: Model, table, state: State, mass, mass_per_r2=N
     (``model.uniform_material``).
 
     Each pair (i, j), i < j, once; the force on i is -fn n + fs t with the
-    tangent t = (-n_y, n_x), and j gets the opposite force.
+    tangent t = (-n_y, n_x), and j gets the opposite force. With
+    ``model.pair_chunks`` > 1 (:data:`jaxdraw.engine.model.PAIR_CHUNKS`)
+    the list is cut into that many static chunks, whose forces are summed:
+    the same contact law entry by entry (the history bit for bit), the
+    forces on the disks summed in another order.
     """
-    f, contacts, torques = pair_contact_forces(model, table, state, mass, mass_per_r2)
-    force, torque = pair_forces_on_disks(model, state, f, torques)
-    return force, torque, contacts
+    c = state.contacts
+    size = c.i.shape[0]
+    k = min(model.pair_chunks, size)
+    if k <= 1:
+        f, contacts, torques = pair_contact_forces(model, table, state, mass, mass_per_r2)
+        force, torque = pair_forces_on_disks(model, state, f, torques)
+        return force, torque, contacts
+    edges = [size * q // k for q in range(k + 1)]
+    force = torque = None
+    parts = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        part = state.replace(contacts=jax.tree_util.tree_map(lambda x: x[a:b], c))
+        f, contacts, torques = pair_contact_forces(model, table, part, mass, mass_per_r2)
+        fc, tc = pair_forces_on_disks(model, part, f, torques)
+        force, torque = (fc, tc) if force is None else (force + fc, torque + tc)
+        parts.append(contacts)
+    joined = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *parts)
+    return force, torque, joined
 
 
 def pair_forces_on_disks(model: Model, state: State, f, torques):

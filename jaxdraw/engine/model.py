@@ -38,6 +38,13 @@ class SimulationError(RuntimeError):
     """A run that cannot go on (non-finite state, disks escaping, energy growth)."""
 
 
+# Static chunks of the pair list in every built model (Model.pair_chunks;
+# jaxdraw.engine.interactions.particle_interactions). One: 4 chunks ran whole
+# runs of the peer scene faster at 2,028 and 7,332 disks on a 2-core machine
+# and slower at 9,594 and 29,718 (benchmarks/README.md, "What was tried").
+PAIR_CHUNKS = 1
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Model:
     """The static structure of a scene: fixed when the step is built."""
@@ -63,6 +70,8 @@ class Model:
     compensated: bool = False
     # Translation per step capped at this fraction of each radius (None: no cap).
     displacement_limit: Optional[float] = None
+    # The pair list's static chunks, each its own chain of contact law and scatter (PAIR_CHUNKS above).
+    pair_chunks: int = 1
 
     def replace(self, **changes) -> "Model":
         return dataclasses.replace(self, **changes)
@@ -208,6 +217,7 @@ def build(scene: Scene, *, materials_for_fill=()) -> Simulation:
         domain=domain,
         compensated=dtype == jnp.float32,
         displacement_limit=limit,
+        pair_chunks=PAIR_CHUNKS,
     )
     params = Params(
         materials=MaterialParams.from_materials(mats, dtype),
