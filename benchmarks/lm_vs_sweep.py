@@ -121,8 +121,8 @@ def main():
                 twin_seeds=data_seeds, seeds=fit_seeds, **common)
             rec = result.record()
             err, stated = _errors(rec, problem, truth)
-            row = dict(method=label, realisation=r, data_seeds=data_seeds, fit_seeds=fit_seeds, params=rec["params"], error=err,
-                       stated=stated, simulations=rec["simulations"], wall_seconds=rec["wall_seconds"],
+            row = dict(method=label, realisation=r, data_seeds=data_seeds, fit_seeds=fit_seeds,
+                       params=rec["params"], error=err, stated=stated, simulations=rec["simulations"], wall_seconds=rec["wall_seconds"],
                        status=rec["status"], chi2=rec["chi2"], dof=rec["dof"], seconds=time.perf_counter() - t0,
                        load=os.getloadavg())
             out["rows"].append(row)

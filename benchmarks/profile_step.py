@@ -317,7 +317,8 @@ def profile(precision: str, settle_steps: int, repeats: int, inner: int, width_s
     model, state, seconds = settle(model, params, state, settle_steps)
     rebuilds = int(state.lists.rebuilds) - rebuilds0
     n = model.n
-    out = dict(precision=precision, width_scale=width_scale, particles=n, settle_steps=settle_steps, settle_seconds=seconds,
+    out = dict(precision=precision, width_scale=width_scale, particles=n, settle_steps=settle_steps,
+               settle_seconds=seconds,
                stepping_seconds_per_step=seconds / settle_steps,
                rebuilds=rebuilds, steps_per_rebuild=settle_steps / max(rebuilds, 1),
                pairs=int((state.contacts.j < n).sum()),

@@ -118,9 +118,9 @@ def test_scatter_sigma_is_the_standard_error_of_the_seed_mean():
     assert np.allclose(draw_objectives.scatter_sigma([t], per_seed, 2), expected)
 
 
-def _accumulated(rng, shape, step_sd=1.0):
-    """Numbers accumulated from independent increments, as the mass drawn after each draw."""
-    return np.cumsum(rng.normal(0.0, step_sd, shape), axis=-1)
+def _accumulated(rng, shape):
+    """Numbers accumulated from independent unit increments, as the mass drawn after each draw."""
+    return np.cumsum(rng.normal(0.0, 1.0, shape), axis=-1)
 
 
 def test_scatter_covariance_pools_the_correlation_between_draws():
@@ -171,6 +171,7 @@ def test_the_fit_covariance_is_the_spread_of_least_squares_under_correlated_erro
     # A misfit the errors do not explain widens it by chi^2 over its expectation (K - n when independent).
     assert np.allclose(draw_fit._covariance(J, np.eye(K), chi2=3.0 * (K - 2)), 3.0 * independent)
     assert np.allclose(draw_fit._covariance(J, np.eye(K), chi2=0.5 * (K - 2)), independent)
+
 
 def test_user_csv_targets_and_bad_files(tmp_path):
     s = tiny_setup()
