@@ -218,6 +218,28 @@ def test_particle_list_when_every_disk_is_outside_the_grid():
     assert certain <= got <= certain | unsure
 
 
+@pytest.mark.parametrize("seed", [0, 4])
+def test_cell_members_are_each_cells_lowest_ids(seed):
+    """Every cell lists its alive disks' C lowest ids in increasing order, N
+    after them, whatever C is beside the fullest cell (a stable sort of the
+    disks by cell, worked in numpy); its count says when one held more."""
+    pos, radius, alive = random_disks(seed)
+    n = len(pos)
+    cell = np.asarray(nb.cell_index(jnp.asarray(pos), GRID))
+    cells = np.prod(GRID.padded_shape)
+    fullest = np.bincount(cell[alive], minlength=cells).max()
+    assert fullest >= 4 and not alive.all()
+    for c in (1, fullest - 1, fullest, fullest + 3):
+        grid = nb.Grid(GRID.origin, GRID.cell_size, GRID.nx, GRID.ny, int(c))
+        members, overflow, most = nb.cell_members(jnp.asarray(cell), jnp.asarray(alive), grid, return_count=True)
+        expected = np.full((cells, c), n)
+        for k in range(cells):
+            ids = np.flatnonzero((cell == k) & alive)[:c]
+            expected[k, :len(ids)] = ids
+        np.testing.assert_array_equal(np.asarray(members), expected)
+        assert bool(overflow) == (fullest > c) and int(most) == fullest
+
+
 def test_lists_hold_every_contact_after_half_a_skin(precision):
     """Every contact that a disk can make after moving less than skin / 2 is in
     the list built before the move (disks and walls, polyline vertices included)."""

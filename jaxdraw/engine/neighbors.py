@@ -110,19 +110,28 @@ def cell_index(position, grid: Grid):
 
 
 def cell_members(cell, alive, grid: Grid, return_count: bool = False):
-    """Members of each cell: [cells, C] particle indices (N where empty), overflow bool."""
+    """Members of each cell: [cells, C] particle indices (N where empty), overflow bool.
+
+    A cell's members are its C lowest disk ids, in increasing order (what a
+    stable sort of the disks by cell would give). They are found in C passes,
+    each a scatter-min of the disks not yet taken onto their cells: on XLA's
+    CPU backend 15x faster than the sort (0.048 against 0.73 ms for the
+    7,332-disk peer scene, C = 4, benchmarks/README.md), the same lists bit
+    for bit.
+    """
     n = cell.shape[0]
     px, py = grid.padded_shape
     n_cells = px * py
+    # Dead disks go to a cell of their own past the grid, dropped below.
     cell = jnp.where(alive, cell, n_cells)
-    order = jnp.argsort(cell, stable=True).astype(jnp.int32)
-    sorted_cell = cell[order]
-    ids = jnp.arange(n_cells, dtype=cell.dtype)
-    start = jnp.searchsorted(sorted_cell, ids, side="left")
-    count = jnp.searchsorted(sorted_cell, ids, side="right") - start
-    slot = jnp.arange(grid.cell_capacity)
-    index = jnp.clip(start[:, None] + slot[None, :], 0, n - 1)
-    members = jnp.where(slot[None, :] < count[:, None], order[index], n)
+    ids = jnp.arange(n, dtype=jnp.int32)
+    count = jnp.zeros((n_cells + 1,), jnp.int32).at[cell].add(1)[:n_cells]
+    columns, taken = [], jnp.zeros((n,), bool)
+    for _ in range(grid.cell_capacity):
+        lowest = jnp.full((n_cells + 1,), n, jnp.int32).at[cell].min(jnp.where(taken, n, ids))
+        columns.append(lowest[:n_cells])
+        taken = taken | (lowest[cell] == ids)
+    members = jnp.stack(columns, axis=1)
     if return_count:
         return members, jnp.any(count > grid.cell_capacity), jnp.max(count)
     return members, jnp.any(count > grid.cell_capacity)
