@@ -8,6 +8,7 @@ j = N (disks) or W (walls). The helpers turn them into sets of pairs after
 checking that format.
 """
 
+import dataclasses
 import functools
 
 import jax
@@ -76,7 +77,7 @@ def occupancy(pos, alive, grid):
 
 # ------------------------------------------------------------ pair lists
 
-particle_pairs = jax.jit(nb.particle_pairs, static_argnames=("grid", "skin", "capacity"))
+particle_pairs = jax.jit(nb.particle_pairs, static_argnames=("grid", "skin", "capacity", "large"))
 wall_pairs = jax.jit(nb.wall_pairs, static_argnames=("skin", "capacity"))
 carry_history = jax.jit(nb.carry_history, static_argnums=(4,))
 
@@ -125,9 +126,10 @@ SKIN, K, KW = 0.012, 1024, 512
 GRID = nb.Grid.covering((0.0, 0.0, 1.0, 1.0), 0.085, cell_capacity=64)
 
 
-def search(pos, radius, alive, grid=GRID, capacity=K):
+def search(pos, radius, alive, grid=GRID, capacity=K, large=None):
     """(set of pairs, both orders; overflow bits) of the particle search."""
-    i, j, flags = particle_pairs(jnp.asarray(pos), jnp.asarray(radius), jnp.asarray(alive), grid=grid, skin=SKIN, capacity=capacity)
+    i, j, flags = particle_pairs(jnp.asarray(pos), jnp.asarray(radius), jnp.asarray(alive), grid=grid, skin=SKIN,
+                                 capacity=capacity, large=large)
     assert i.shape == j.shape == (capacity,) and i.dtype == j.dtype == flags.dtype == jnp.int32
     return pairs_of(i, j, len(pos), len(pos), disks=True), int(flags)
 
@@ -204,6 +206,48 @@ def test_particle_list_equals_brute_force(precision, seed):
     assert len(unsure) <= 4
     dead = set(np.flatnonzero(~alive).tolist())
     assert dead and not any(i in dead or j in dead for i, j in got)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_particle_list_with_a_few_large_disks_equals_brute_force(precision, seed):
+    """Six disks twice the largest of the rest, searched apart in cells sized by
+    the rest: in the dense cluster, two side by side, one outside the domain,
+    one dead. The list is the brute-force one, each pair once."""
+    pos, radius, alive = random_disks(seed, n=400, dtype=DT[precision])
+    big = np.array([3, 5, 120, 121, 200, 41])
+    radius[big] = 0.07
+    pos[121] = pos[120] + np.asarray([0.1, 0.03], pos.dtype)
+    alive[big] = True
+    alive[200] = False
+    r_small = nb.split_radius(radius)
+    assert r_small == pytest.approx(float(np.max(np.delete(radius, big))))
+    grid = nb.Grid.covering((0.0, 0.0, 1.0, 1.0), 2 * r_small + SKIN, cell_capacity=24)
+    large = nb.LargeDisks(np.flatnonzero(radius > r_small).astype(np.int32), r_small,
+                          int(np.ceil((2 * 0.07 + SKIN) / grid.cell_size)))
+    assert list(large.slots) == sorted(big.tolist()) and large.reach == 2
+    certain, unsure = brute_pairs(pos, radius, alive, SKIN, rel_for(precision))
+    with_large = {p for p in certain if p[0] in big or p[1] in big}
+    assert len(with_large) > 40 and (120, 121) in certain and not any(200 in p for p in certain)
+    assert occupancy(pos, alive, grid) <= grid.cell_capacity
+    got, flags = search(pos, radius, alive, grid=grid, capacity=K, large=large)
+    assert flags == 0
+    assert certain <= got, f"missing pairs: {sorted(certain - got)[:10]}"
+    assert got <= certain | unsure, f"extra pairs: {sorted(got - certain - unsure)[:10]}"
+    # without the split, the same grid misses pairs of the large disks
+    missed, _ = search(pos, radius, alive, grid=grid, capacity=K)
+    assert certain - missed and (certain - missed) <= with_large
+
+
+def test_split_radius_only_for_a_few_much_larger_disks():
+    r = np.full(1000, 0.008)
+    assert nb.split_radius(r) is None  # one size
+    assert nb.split_radius(np.linspace(0.005, 0.02, 1000)) is None  # a spread, no few outliers
+    r[:50] = 0.015
+    assert nb.split_radius(r) == 0.008  # 5 % of the disks, 1.9 times larger
+    r[:51] = 0.015
+    assert nb.split_radius(r) is None  # more than 5 %
+    r[:50], r[50] = 0.0099, 0.008
+    assert nb.split_radius(r) is None  # only 1.24 times larger
 
 
 def test_particle_list_when_every_disk_is_outside_the_grid():
@@ -662,3 +706,71 @@ def test_host_close_pairs_equal_brute_force(skin):
     assert np.all(i < j)
     np.testing.assert_allclose(gap, d[i, j], rtol=0, atol=1e-15)
     assert len(nb.close_pairs(x[:1], r[:1])[0]) == 0
+
+
+# ----------------------------------------- 7. an oversized pair list cut to fit
+
+
+def test_fit_cuts_an_oversized_pair_list_and_the_run_goes_on_bit_for_bit(precision):
+    """A pair list far larger than the settling scene needs is cut to a margin
+    over the most a rebuild needed; the two runs go on the same to the last bit."""
+    from jaxdraw.engine import lists
+
+    sim = simulate.build(settling_scene(precision, **AMPLE | {"neighbor_capacity": 600}))
+    model = sim.model
+
+    def run(model, state, n):
+        go = jax.jit(lambda p, s: simulate.rollout(simulate.make_step(model), p, s, n)[0])
+        return go(sim.params, state)
+
+    unfitted, state = lists.fit(model, sim.state)  # no rebuild has counted its pairs yet
+    assert unfitted is model and state is sim.state and int(sim.state.needed[1]) == 0
+    state = run(model, sim.state, 3000)
+    needed = int(state.needed[1])
+    assert 20 < needed < 600 / 1.5 and int(state.overflow) == 0
+    fitted, cut = lists.fit(model, state, margin=2.0)  # room for the pile to close up
+    assert fitted.neighbor_capacity == int(np.ceil(2.0 * needed)) + 1 == cut.contacts.i.shape[0]
+    assert all(getattr(fitted, f.name) is getattr(model, f.name) for f in dataclasses.fields(model)
+               if f.name != "neighbor_capacity")
+    assert lists.fit(fitted, cut, above=2.5)[0] is fitted  # within 2.5x of it: left alone
+    a, b = run(model, state, 2000), run(fitted, cut, 2000)
+    assert int(b.overflow) == 0 and int(b.rebuilds) > int(cut.rebuilds)
+    assert len(contact_map(b.contacts, model.n)) > 20
+    for f in ("position", "velocity", "angular_velocity"):
+        np.testing.assert_array_equal(np.asarray(getattr(a, f)), np.asarray(getattr(b, f)), err_msg=f)
+    assert contact_map(a.contacts, model.n) == contact_map(b.contacts, model.n)
+
+
+def test_a_run_with_its_largest_disk_searched_apart_is_the_run_without(precision):
+    """One disk of the settling scene 1.7 times the size of the rest: the model
+    sizes its cells by the rest and searches that disk apart; over 2,000
+    steps of piling the run equals one whose cells fit the largest disk, to
+    rounding (the pairs are listed in another order), and a dead slot of the
+    small ones cannot be given a large disk."""
+    from jaxdraw.engine.model import SimulationError
+
+    scene = settling_scene(precision, **AMPLE)
+    radius = scene.radius.copy()
+    radius[7] = 0.0185
+    scene = dataclasses.replace(scene, radius=radius)
+    sim = simulate.build(scene)
+    model = sim.model
+    assert model.large is not None and list(model.large.slots) == [7] and model.large.reach == 2
+    assert model.grid.cell_size == pytest.approx(2 * np.delete(radius, 7).max() + model.skin)
+    whole = model.replace(large=None, grid=nb.Grid.covering(model.domain, 2 * 0.0185 + model.skin, 12))
+
+    def run(m):
+        go = jax.jit(lambda p, s: simulate.rollout(simulate.make_step(m), p, s, 2000)[0])
+        return go(sim.params, sim.state)
+
+    a, b = run(model), run(whole)
+    assert int(a.overflow) == 0 and int(b.overflow) == 0 and int(a.rebuilds) > 5
+    touching = {p for p in contact_map(a.contacts, model.n)}
+    assert any(7 in p for p in touching)
+    for f, scale in (("position", 0.1), ("velocity", 1.0), ("angular_velocity", 100.0)):
+        np.testing.assert_allclose(np.asarray(getattr(a, f)), np.asarray(getattr(b, f)), rtol=0,
+                                   atol=tol(precision, 1e-4, 1e-9) * scale, err_msg=f)
+    dead = simulate.remove(model, a, [3, 7])
+    with pytest.raises(SimulationError, match="searched apart"):
+        simulate.spawn(model, dead, [3], [[0.1, 0.15]], [0.0185], [0])
+    assert bool(simulate.spawn(model, dead, [7], [[0.1, 0.15]], [0.0185], [0]).alive[7])

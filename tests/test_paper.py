@@ -167,12 +167,17 @@ def test_setup_skin_reaches_the_scene_and_the_engine():
     r, rb = q.ore_radius, q.barrier_radius
     wide = scenes.build_scene(q.replace(skin=1.5 * r)).scene
     assert wide.skin == 1.5 * r
-    # The cell (2 r_max + skin) is larger, and so is its capacity: paper's rule for that side.
-    assert wide.cell_capacity == scenes._cell_capacity(r, rb, 1.5 * r) > default.cell_capacity
-    assert wide.cell_capacity == math.ceil(((2 * rb + 1.5 * r) / (2 * r) + 1) ** 2) + 2
+    # The barrier's few larger disks are searched apart, so the cell is the
+    # ore's, 2 r + skin: larger with the skin, and so is its capacity.
+    assert wide.cell_capacity == scenes._cell_capacity(r, r, 1.5 * r) > default.cell_capacity
+    side = 2 * r + 1.5 * r
+    assert wide.cell_capacity == min(math.ceil((side / (2 * r) + 1) ** 2) + 2,
+                                     math.ceil(side * math.sqrt(2) / (1.8 * r)) ** 2 + 1)
     model = simulate.build(wide).model
     assert model.skin == pytest.approx(1.5 * r)
-    assert model.grid.cell_size >= 2 * rb + 1.5 * r
+    assert model.large is not None and model.large.radius == pytest.approx(r) and rb > 1.25 * r
+    assert len(model.large.slots) == q.barrier_count() and model.large.reach == 2
+    assert 2 * r + 1.5 * r <= model.grid.cell_size < 2 * rb + 1.5 * r
     assert model.grid.cell_capacity == wide.cell_capacity
     # Nothing else of the scene depends on the skin.
     np.testing.assert_array_equal(wide.position, default.position)

@@ -244,6 +244,9 @@ class DrawRun:
         """Stage 5 begins: wall 12 stops acting from now on."""
         self.open_time = float(self.state.time)
         self.draw_params = self._draw_params()
+        # The stages before may have grown the pair list far past what the
+        # draw needs; a smaller one steps faster, the run otherwise the same.
+        self.state = self.runner.fit_buffers(self.state)
         self.stage = "drawing"
 
     def _draw_params(self):
@@ -444,6 +447,7 @@ class DrawRun:
         run.records = complete_records(run.records, run._barrier_level())
         if data["opened"]:
             run.draw_params = run._draw_params()
+            run.state = run.runner.fit_buffers(run.state)  # as _open does
         if run.stopped and run.records and run.partial is None:
             last = run.records[-1]
             # Only the max_draws rule depends on the limit: re-ask it.

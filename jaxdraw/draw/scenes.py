@@ -46,6 +46,7 @@ from jaxdraw.draw.geometry import ModelOutline, WallSegment
 from jaxdraw.draw.paper import (BARRIER_RADIUS_TEXT, TABLE_1_PARTICLES, TABLE_1_WALL, TABLE_2, TABLE_3,
                                 TABLE_4, BarrierTable, ParticleTable)
 from jaxdraw.engine.materials import Material
+from jaxdraw.engine.neighbors import split_radius
 from jaxdraw.engine.packing import random_disks
 from jaxdraw.engine.particles import disk_mass
 from jaxdraw.engine.scene import BondSpec, Scene, walls_from_polylines
@@ -438,13 +439,18 @@ def _wall_rows(outline: ModelOutline, opened: int):
     return tuple(segments), walls_from_polylines(polylines)
 
 
-def _cell_capacity(r: float, rb: float, skin: Optional[float] = None) -> int:
-    """Disks of radius r whose centres fit in a cell of side 2 max(r, rb) + skin
-    (the engine's 2 r_max + skin; skin None: the engine's default, about r/2),
-    with room to spare: (side / 2r + 1)^2 + 2, so that a dense packing never
-    overflows a cell (each overflow recompiles)."""
-    side = 2 * max(r, rb) + (0.5 * r if skin is None else skin)
-    return int(math.ceil((side / (2 * r) + 1) ** 2)) + 2
+def _cell_capacity(r: float, r_cells: float, skin: Optional[float] = None) -> int:
+    """Disks of radius r whose centres fit in a cell of side 2 r_cells + skin
+    (the engine's cell: r_cells its largest radius, or where the barrier's
+    few larger disks are searched apart, the ore's; skin None: the engine's
+    default, about r/2), with room to spare, so that a dense packing never
+    overflows a cell (each overflow recompiles): the fewer of (side / 2r +
+    1)^2 + 2 and one more than the pigeonhole bound for centres 1.8 r apart
+    (10 % overlap), ceil(side sqrt 2 / 1.8 r)^2 + 1."""
+    side = 2 * r_cells + (0.5 * r if skin is None else skin)
+    by_area = int(math.ceil((side / (2 * r) + 1) ** 2)) + 2
+    by_pigeonhole = int(math.ceil(side * math.sqrt(2) / (1.8 * r))) ** 2 + 1
+    return min(by_area, by_pigeonhole)
 
 
 def build_scene(s: DrawSetup) -> Layout:
@@ -511,7 +517,7 @@ def build_scene(s: DrawSetup) -> Layout:
         capacity=capacity,
         output_interval=s.chunk_time,
         skin=s.skin,
-        cell_capacity=_cell_capacity(r, rb, s.skin),
+        cell_capacity=_cell_capacity(r, split_radius(radius) or max(r, rb), s.skin),
         # The scene holds the barrier disks where they will go (their slots are
         # emptied before the first step and refilled at stage 3), so its
         # initial overlaps are not the run's; the stages grow disks from half

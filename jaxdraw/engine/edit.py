@@ -9,6 +9,7 @@ finds its pairs.
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 from jaxdraw.engine.model import Model, SimulationError
 from jaxdraw.engine.state import ContactList, State
@@ -47,6 +48,15 @@ def spawn(model: Model, state: State, ids, position, radius, material) -> State:
     ids = jnp.asarray(ids, jnp.int32)
     if bool(jnp.any(state.alive[ids])):
         raise SimulationError("spawn: some of the slots are alive")
+    if model.large is not None:
+        # The cells are sized for the radii the scene gave the other slots.
+        small = ~model.large.mask(model.n)[np.asarray(ids)]
+        r = np.broadcast_to(np.asarray(radius, float), small.shape)
+        if np.any(small & (r > model.large.radius * (1 + 1e-6))):
+            raise SimulationError(
+                f"spawn: a radius of {float(np.max(r[small])):g} m in a slot whose disks may be at most "
+                f"{model.large.radius:g} m (the scene's largest disks are searched apart; give a larger "
+                "disk a slot that held one)")
     dtype = model.dtype
     state = state.replace(
         contacts=_forget(state.contacts, ids, model.n, True),

@@ -4,7 +4,8 @@ The search itself is :mod:`jaxdraw.engine.neighbors`; here its lists enter a
 :class:`~jaxdraw.engine.state.State`, with each contact's history carried over
 and the bookkeeping (:class:`~jaxdraw.engine.state.ListKeeping`) updated.
 :func:`rebuild_lists` and :func:`needs_rebuild` run inside the compiled step;
-:func:`grow` runs on the host, after a chunk whose lists overflowed.
+:func:`grow` runs on the host, after a chunk whose lists overflowed, and
+:func:`fit` on the host where a list holds far more room than it has needed.
 """
 
 from __future__ import annotations
@@ -27,7 +28,8 @@ def rebuild_lists(model: Model, state: State) -> State:
     """Rebuild the Verlet lists from the current positions, keeping contact history."""
     x = jax.lax.stop_gradient(state.position)
     i, j, flags, (fullest, found) = nb.particle_pairs(
-        x, state.radius, state.alive, model.grid, model.skin, model.neighbor_capacity, return_counts=True)
+        x, state.radius, state.alive, model.grid, model.skin, model.neighbor_capacity, return_counts=True,
+        large=model.large)
     wall_found = jnp.zeros((), jnp.int32)
     old = state.contacts
     shear, rolling = nb.carry_history(old.i, old.j, i, j, model.n, old.shear, old.rolling, n_i=model.n)
@@ -112,3 +114,35 @@ def grow(model: Model, state: State) -> tuple[Model, State]:
     )
     return new_model, new_state
 
+
+
+# fit: a disk-pair list holding more than FIT_ABOVE x the most room a rebuild
+# has needed is cut to FIT_MARGIN x that (1.25, the margin grow gives).
+FIT_ABOVE = 1.5
+FIT_MARGIN = 1.25
+
+
+def fit(model: Model, state: State, above: float = FIT_ABOVE, margin: float = FIT_MARGIN) -> tuple[Model, State]:
+    """Cut the disk-pair list to ``margin`` x the most room a rebuild has
+    needed (``state.lists.needed``), where its capacity is more than
+    ``above`` x that; else (model, state) unchanged. Host side.
+
+    Every step works on every entry of the list, empty or not, so an
+    oversized list costs time in proportion (a growth by half leaves one
+    half empty; the paper scene's draw held 36,737 entries where no rebuild
+    had needed more than 23,868). A rebuilt list holds its entries first
+    and nothing is dropped (entries past the cut are checked empty), so the
+    run goes on as it would have, bit for bit: the forces are summed over
+    the same entries in the same order. The new shape compiles once.
+    """
+    needed = int(np.asarray(state.lists.needed)[1])
+    capacity = model.neighbor_capacity
+    target = int(math.ceil(needed * margin)) + 1
+    if needed <= 0 or capacity <= above * needed or target >= capacity:
+        return model, state
+    c = state.contacts
+    if np.any(np.asarray(c.j)[target:] < model.n):
+        return model, state
+    cut = lambda a: None if a is None else a[:target]
+    contacts = ContactList(cut(c.i), cut(c.j), cut(c.shear), cut(c.rolling), cut(c.side))
+    return model.replace(neighbor_capacity=target), state.replace(contacts=contacts)

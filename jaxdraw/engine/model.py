@@ -72,6 +72,8 @@ class Model:
     displacement_limit: Optional[float] = None
     # The pair list's static chunks, each its own chain of contact law and scatter (PAIR_CHUNKS above).
     pair_chunks: int = 1
+    # The few much larger disks, searched apart (jaxdraw.engine.neighbors; None: cells fit the largest).
+    large: Optional[nb.LargeDisks] = None
 
     def replace(self, **changes) -> "Model":
         return dataclasses.replace(self, **changes)
@@ -177,9 +179,15 @@ def build(scene: Scene, *, materials_for_fill=()) -> Simulation:
     r_min, r_max = float(radius.min()), float(radius.max())
     skin = float(scene.skin) if scene.skin is not None else 0.5 * float(radius.mean())
     domain = _domain(scene)
-    cell_size = 2 * r_max + skin
+    # A few much larger disks are searched apart, the cells sized by the rest.
+    r_cells = nb.split_radius(radius)
+    cell_size = 2 * (r_max if r_cells is None else r_cells) + skin
     cell_capacity = scene.cell_capacity or int(math.ceil(cell_size**2 / (math.pi * r_min**2))) + 2
     grid = nb.Grid.covering(domain, cell_size, cell_capacity)
+    large = None
+    if r_cells is not None:
+        large = nb.LargeDisks(slots=np.flatnonzero(radius > r_cells).astype(np.int32), radius=r_cells,
+                              reach=int(math.ceil((2 * r_max + skin) / grid.cell_size)))
     k_start, kw_start = nb.starting_capacities(scene.position, radius, skin, scene.wall_start, scene.wall_end)
     k_cap = scene.neighbor_capacity or k_start
     walls = None
@@ -218,6 +226,7 @@ def build(scene: Scene, *, materials_for_fill=()) -> Simulation:
         compensated=dtype == jnp.float32,
         displacement_limit=limit,
         pair_chunks=PAIR_CHUNKS,
+        large=large,
     )
     params = Params(
         materials=MaterialParams.from_materials(mats, dtype),

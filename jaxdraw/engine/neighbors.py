@@ -17,7 +17,13 @@ neighbour table.
 
 Cells are squares of side at least the largest cutoff 2 R_max + skin, laid
 over the domain with a border of empty cells; a disk outside the domain is
-counted in the nearest edge cell, which keeps the search complete. Every buffer
+counted in the nearest edge cell, which keeps the search complete. Where a
+few disks are much larger than the rest (:func:`split_radius`: the paper
+scene's barrier, 55 disks of 15 mm among 8,500 of 8 mm), the cells are sized
+by the others, 2 R_small + skin, and each large disk searches the
+(2 k + 1)^2 cells around its own (:class:`LargeDisks`), k = ceil((2 R_max +
+skin) / cell); a pair with a large disk is found from the large disk's side
+only. Cells a third the area hold a third the candidates. Every buffer
 has a fixed capacity, so the search compiles once; when a cell or a pair list
 would need more room than it has, the result carries an overflow flag instead
 of dropping anything (:class:`Overflow`), and the host grows the capacity and
@@ -99,6 +105,47 @@ class Grid:
         return self.nx + 2, self.ny + 2
 
 
+# A scene's largest disks are searched apart (LargeDisks) where every disk
+# but at most LARGE_SHARE of them is SPLIT_RATIO times smaller than the
+# largest, or more.
+LARGE_SHARE = 0.05
+SPLIT_RATIO = 1.25
+
+
+def split_radius(radius) -> "float | None":
+    """The radius the cells are sized by where a few disks are much larger
+    than the rest (host side): the largest radius at most 1 / SPLIT_RATIO of
+    the largest disk's, where the disks above it are at most LARGE_SHARE of
+    them; else None (the cells sized by the largest disk)."""
+    r = np.asarray(radius, float)
+    if not len(r):
+        return None
+    small = r[r <= r.max() / SPLIT_RATIO]
+    if not len(small) or len(r) - len(small) > LARGE_SHARE * len(r) or not small.max() > 0:
+        return None
+    return float(small.max())
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class LargeDisks:
+    """The slots whose disks are larger than the cells are sized for, static.
+
+    slots: [L] int32 slot ids, increasing; radius: the largest radius any
+    other slot may hold [m] (the cells' R_small); reach: k, the cells each
+    side of its own that a large disk searches.
+    """
+
+    slots: np.ndarray
+    radius: float
+    reach: int
+
+    def mask(self, n: int) -> np.ndarray:
+        """[n] bool: which slots are large."""
+        out = np.zeros(n, bool)
+        out[self.slots] = True
+        return out
+
+
 def cell_index(position, grid: Grid):
     """[N] int32 flat index of each disk's cell in the padded grid."""
     px, py = grid.padded_shape
@@ -155,9 +202,13 @@ def compact_flat(mask, capacity: int, *values, empty, return_count: bool = False
     return out, place[-1] + 1 > capacity
 
 
-def particle_pairs(position, radius, alive, grid: Grid, skin: float, capacity: int, return_counts: bool = False):
+def particle_pairs(position, radius, alive, grid: Grid, skin: float, capacity: int, return_counts: bool = False,
+                   large: "LargeDisks | None" = None):
     """Verlet pairs of disks: (i [capacity], j [capacity], overflow bits), and
-    with ``return_counts`` also (fullest cell, pairs found): the room needed."""
+    with ``return_counts`` also (fullest cell, pairs found): the room needed.
+
+    large: the slots searched apart (module docstring); their pairs follow
+    the others in the list."""
     n = position.shape[0]
     px, _ = grid.padded_shape
     cell = cell_index(position, grid)
@@ -176,12 +227,46 @@ def particle_pairs(position, radius, alive, grid: Grid, skin: float, capacity: i
     mask = (candidates < n) & alive[:, None] & (jnp.sum(delta * delta, axis=-1) < cutoff * cutoff)
     owners = jnp.broadcast_to(owner, mask.shape)
     low, high = jnp.minimum(owners, candidates), jnp.maximum(owners, candidates)
-    (i, j), overflow, found = compact_flat(mask.reshape(-1), capacity, low.reshape(-1), high.reshape(-1),
-                                           empty=(n, n), return_count=True)
+    mask, low, high = mask.reshape(-1), low.reshape(-1), high.reshape(-1)
+    if large is not None:
+        is_large = jnp.asarray(large.mask(n))
+        small = ~is_large
+        mask = mask & (small[:, None] & small[safe]).reshape(-1)
+        big_mask, big_low, big_high = _large_pairs(position, radius, alive, grid, skin, members, cell, large, is_large)
+        mask = jnp.concatenate([mask, big_mask])
+        low, high = jnp.concatenate([low, big_low]), jnp.concatenate([high, big_high])
+    (i, j), overflow, found = compact_flat(mask, capacity, low, high, empty=(n, n), return_count=True)
     flags = (jnp.where(cell_overflow, CELL_OVERFLOW, 0) | jnp.where(overflow, PARTICLE_OVERFLOW, 0)).astype(jnp.int32)
     if return_counts:
         return i, j, flags, (fullest.astype(jnp.int32), found.astype(jnp.int32))
     return i, j, flags
+
+
+def _large_pairs(position, radius, alive, grid: Grid, skin: float, members, cell, large: LargeDisks, is_large):
+    """The pairs of each large disk with every disk in the (2k + 1)^2 cells
+    around its own (another large disk only if of higher id): (mask, low,
+    high), flat [L (2k + 1)^2 C]."""
+    n = position.shape[0]
+    px, py = grid.padded_shape
+    slots = jnp.asarray(large.slots, jnp.int32)
+    k = large.reach
+    home = cell[slots]
+    steps = jnp.arange(-k, k + 1, dtype=home.dtype)
+    dx = jnp.tile(steps, 2 * k + 1)
+    dy = jnp.repeat(steps, 2 * k + 1)
+    cx = (home % px)[:, None] + dx[None, :]
+    cy = (home // px)[:, None] + dy[None, :]
+    # Cells past the padded grid's border hold no disk: the corner cell 0 stands in for them.
+    near = jnp.where((cx >= 0) & (cx < px) & (cy >= 0) & (cy < py), cx + px * cy, 0)
+    candidates = members[near].reshape(slots.shape[0], -1)
+    safe = jnp.minimum(candidates, n - 1)
+    delta = position[safe] - position[slots][:, None, :]
+    cutoff = radius[slots][:, None] + radius[safe] + skin
+    mine = slots[:, None]
+    mask = ((candidates < n) & (candidates != mine) & (~is_large[safe] | (candidates > mine))
+            & alive[slots][:, None] & (jnp.sum(delta * delta, axis=-1) < cutoff * cutoff))
+    low, high = jnp.minimum(mine, candidates), jnp.maximum(mine, candidates)
+    return mask.reshape(-1), low.reshape(-1), high.reshape(-1)
 
 
 def wall_pairs(position, radius, alive, wall_start, wall_end, skip_start, skin: float, capacity: int,

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxdraw.engine.energy import energy_budget_fn, gravitational_energy, kinetic_energy
-from jaxdraw.engine.lists import grow
+from jaxdraw.engine.lists import fit, grow
 from jaxdraw.engine.model import Model, Simulation, SimulationError, build
 from jaxdraw.engine.neighbors import Overflow
 from jaxdraw.engine.contacts import contact_report, frame_contacts
@@ -142,6 +142,13 @@ class Runner:
             self._signature = signature
             self.compile_seconds += _time.perf_counter() - t0
         return self._compiled
+
+    def fit_buffers(self, state: State) -> State:
+        """The state with its disk-pair list cut where it is far larger than
+        the run has needed (:func:`jaxdraw.engine.lists.fit`; the run goes on
+        bit for bit as before); :attr:`model` takes the new capacity."""
+        self.model, state = fit(self.model, state)
+        return state
 
     def energy_budget(self, state: State) -> tuple[float, float]:
         """(B, m g d) of ``state``: the energy available and the kinetic scale [J] (class docstring)."""
