@@ -151,7 +151,7 @@ def test_quick_scene_keeps_the_paper_s_disks_opening_and_materials():
     assert len(lay.ore_slots) < len(scenes.build_scene(p).ore_slots) / 5
 
 
-def test_setup_skin_reaches_the_scene_and_the_engine():
+def test_setup_skin_reaches_the_scene_and_the_engine(tmp_path):
     q = scenes.quick_setup()
     assert q.skin is None
     default = scenes.build_scene(q).scene
@@ -179,6 +179,13 @@ def test_setup_skin_reaches_the_scene_and_the_engine():
     assert len(model.large.slots) == q.barrier_count() and model.large.reach == 2
     assert 2 * r + 1.5 * r <= model.grid.cell_size < 2 * rb + 1.5 * r
     assert model.grid.cell_capacity == wide.cell_capacity
+    # a checkpoint keeps the split
+    from jaxdraw.draw import checkpoints
+
+    checkpoints.write_checkpoint(tmp_path, {"model": model})
+    back = checkpoints.load_checkpoint(tmp_path)["model"].large
+    assert (back.radius, back.reach) == (model.large.radius, model.large.reach)
+    np.testing.assert_array_equal(back.slots, model.large.slots)
     # Nothing else of the scene depends on the skin.
     np.testing.assert_array_equal(wide.position, default.position)
     np.testing.assert_array_equal(wide.radius, default.radius)
