@@ -123,7 +123,8 @@ def main():
             err, stated = _errors(rec, problem, truth)
             row = dict(method=label, realisation=r, data_seeds=data_seeds, fit_seeds=fit_seeds,
                        params=rec["params"], error=err, stated=stated, simulations=rec["simulations"], wall_seconds=rec["wall_seconds"],
-                       status=rec["status"], chi2=rec["chi2"], dof=rec["dof"], seconds=time.perf_counter() - t0,
+                       iterations=rec["iterations"], status=rec["status"], chi2=rec["chi2"], dof=rec["dof"],
+                       seconds=time.perf_counter() - t0,
                        load=os.getloadavg())
             out["rows"].append(row)
             print(json.dumps(row), flush=True)

@@ -357,8 +357,8 @@ def _draw_parser(commands) -> None:
                    help="lm: the finite difference, a fraction of the bounds' width on the parameter's scale "
                         "(default 0.1: a factor 4 in the bond modulus; smaller steps measure chaos)")
     p.add_argument("--central", action="store_true",
-                   help="lm: central differences, a step either side of each point (1 + 2n points per "
-                        "evaluation instead of 1 + n), for a parameter whose effect flattens at one end of its range")
+                   help="lm: central differences, a step either side of each point (2n points per Jacobian "
+                        "instead of n), for a parameter whose effect flattens at one end of its range")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--workers", type=_positive_int, metavar="N", help="processes of the local pool")
     where.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster, e.g. tcp://HOST:8786")

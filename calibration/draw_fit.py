@@ -9,8 +9,9 @@ least squares (:func:`calibration.draw_objectives.scatter_sigma`):
 
 - :func:`fit_lm`: the project's Levenberg-Marquardt (:mod:`calibration.lm`),
   whose residuals and Jacobian come from the ensemble through a host
-  callback: at each point it asks for, the members at the point and at one
-  forward step per parameter, with common random numbers (the same seeds,
+  callback: at each step it tries, the members at that point; where it
+  takes the step, also the members at one forward step per parameter (the
+  Jacobian there), with common random numbers (the same seeds,
   hence the same packing and filling, on both sides of a difference),
   averaged over the seeds. The step is a fraction of the bounds' width on
   the parameter's scale (10 % by default: a factor 4 in the bond modulus),
@@ -247,10 +248,12 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
 
     step: the forward difference, a fraction of each parameter's bounds'
     width in internal coordinates (backward where the forward step would
-    leave the bounds). max_iterations: LM iterations, each one evaluation
-    (1 + n points x seeds members). xtol: LM's relative radius at which it
-    stops. central: central differences instead, a step either side (each
-    cut at the bounds), 1 + 2n points per evaluation: a secant across the
+    leave the bounds). max_iterations: LM iterations, each one step tried:
+    the seeds' members at the step, and where the step is taken the n
+    points of its Jacobian times the seeds (a rejected step costs the seeds'
+    members alone). xtol: LM's relative radius at which it stops. central:
+    central differences instead, a step either side (each cut at the
+    bounds), 2n points per Jacobian: a secant across the
     centre, for a parameter whose effect flattens towards one end of its
     range (a barrier stiff enough to bridge the column). The weights come
     from the seed scatter at the start point and its steps (pooled over
@@ -273,23 +276,33 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
     cache: dict = {}
     state = dict(sigma=None)
 
-    def host(u):
+    lo = np.array([p.internal(p.low) for p in pars])
+    hi = np.array([p.internal(p.high) for p in pars])
+
+    def host(u, jacobian=True):
+        """(r, J) at u; J only where asked: the LM asks for the residuals alone
+        at a step it tries, and for their Jacobian (the steps' members) only
+        where it takes the step, so a rejected step costs S members, not
+        (1 + n) S or (1 + 2n) S."""
         u = np.asarray(u, float)
         key = tuple(np.round(u, 12))
         if key not in cache:
             u = np.array([p.internal(p.external(x)) for p, x in zip(pars, u)])  # onto the bounds
+            cache[key] = dict(u=u, vecs=ev.run([("centre", u)]), J=None)
+        entry = cache[key]
+        u = entry["u"]
+        if jacobian and entry["J"] is None:
             h = np.array([step * p.width() for p in pars])
-            lo = np.array([p.internal(p.low) for p in pars])
-            hi = np.array([p.internal(p.high) for p in pars])
             if central:
                 plus, minus = np.minimum(u + h, hi), np.maximum(u - h, lo)
-                points = ([("centre", u)] + [(f"step+:{p.name}", _moved(u, k, plus[k])) for k, p in enumerate(pars)]
+                points = ([(f"step+:{p.name}", _moved(u, k, plus[k])) for k, p in enumerate(pars)]
                           + [(f"step-:{p.name}", _moved(u, k, minus[k])) for k, p in enumerate(pars)])
                 h = plus - minus
             else:
                 h = np.where(u + h > hi + 1e-12, -h, h)
-                points = [("centre", u)] + [(f"step:{p.name}", _moved(u, k, u[k] + h[k])) for k, p in enumerate(pars)]
-            vecs = ev.run(points)
+                points = [(f"step:{p.name}", _moved(u, k, u[k] + h[k])) for k, p in enumerate(pars)]
+            entry["vecs"] = np.concatenate([entry["vecs"], ev.run(points)])
+            vecs = entry["vecs"]
             if state["sigma"] is None:
                 if not np.all(np.isfinite(vecs[0])):
                     raise CalibrationInputError(f"the members at the start cannot give {_missing(vecs[:1], problem.targets)}"
@@ -297,22 +310,19 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
                                                 "raise --max-draws)")
                 # The scatter between seeds, pooled over the start and its steps: (1 + n)(S - 1) degrees of freedom.
                 state["sigma"] = objectives.scatter_sigma(problem.targets, vecs, S)
-            sigma = state["sigma"]
-            centre = np.nanmean(vecs[0], axis=0)
-            r = (centre - ref) / sigma
             # Common random numbers: each seed's difference, then their mean.
             ahead, behind = (vecs[1:n + 1], vecs[n + 1:]) if central else (vecs[1:], vecs[:1])
-            J = np.nanmean(ahead - behind, axis=1).T / h[None, :] / sigma[:, None]
-            cache[key] = (r, J, u, centre, vecs)
-        r, J = cache[key][:2]
-        return r, J
+            entry["J"] = np.nanmean(ahead - behind, axis=1).T / h[None, :] / state["sigma"][:, None]
+        entry["centre"] = np.nanmean(entry["vecs"][0], axis=0)
+        r = (entry["centre"] - ref) / state["sigma"]
+        return r, entry["J"]
 
     f64 = jax.ShapeDtypeStruct
     shapes = (f64((K,), jnp.float64), f64((K, n), jnp.float64))
 
     @jax.custom_jvp
     def residual(u):
-        return jax.pure_callback(lambda x: host(x)[0], shapes[0], u)
+        return jax.pure_callback(lambda x: host(x, jacobian=False)[0], shapes[0], u)
 
     @residual.defjvp
     def _jvp(primals, tangents):
@@ -324,14 +334,15 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
     config = LMConfig(max_iterations=max_iterations, xtol=xtol, ftol=1e-6, gtol=1e-6)
     solve = levenberg_marquardt(lambda u, data: residual(u), [p.name for p in pars], config)
     result = jax.jit(solve)(jnp.asarray(u0), None, jnp.zeros(K))
-    u = np.asarray(result.params)
-    r, J, u, centre, vecs = cache[tuple(np.round(u, 12))]
-    start_centre = cache[tuple(np.round(u0, 12))][3]
+    r, J = host(np.asarray(result.params))  # the point the fit ended at: the start or a step taken
+    fitted = cache[tuple(np.round(np.asarray(result.params, float), 12))]
+    u, centre, vecs = fitted["u"], fitted["centre"], fitted["vecs"]
+    start_centre = cache[tuple(np.round(u0, 12))]["centre"]
     chi2, dof = float(np.sum(r**2)), K - n
     # The residuals' errors, correlated from draw to draw: the seeds' variances at the fitted point and its
     # steps, their correlation pooled over every point the fit ran.
     sigma = state["sigma"]
-    every = np.concatenate([v[4] for v in cache.values()])
+    every = np.concatenate([v["vecs"] for v in cache.values()])
     noise = objectives.scatter_covariance(problem.targets, vecs, S, pooled=every) / np.outer(sigma, sigma)
     cov = _covariance(J, noise, chi2)
     stderr, corr, log10 = _external_stderr(pars, u, cov)

@@ -78,7 +78,9 @@ class FitResult:
       r2: coefficient of determination 1 - SSR / sum((obs - mean(obs))^2), on
         the quantity the residuals are taken on.
       correlation: Pearson correlation of observations with fitted values.
-      iterations: iterations (Jacobian evaluations) the solver used.
+      iterations: iterations the solver used (`calibration.lm`: steps tried,
+        each one evaluation of the residuals; MINPACK: its Jacobian
+        evaluations).
       converged: whether a convergence test was met (for `calibration.lm`,
         at a stationary point: a tolerance met anywhere else is STALLED).
       status: why the solve stopped, a `Status` value (int32).

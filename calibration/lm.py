@@ -82,9 +82,10 @@ class LMConfig:
     """Stopping and trust-region settings of `levenberg_marquardt` (static).
 
     Attributes:
-      max_iterations: hard cap on iterations, each one evaluation of the
-        residuals and their Jacobian (MINPACK's evaluation count), fixed so
-        the loop compiles once. 1000: NIST's hardest problems take 300-800
+      max_iterations: hard cap on iterations, each one step tried: one
+        evaluation of the residuals, and of their Jacobian where the step
+        is taken (MINPACK's ``lmder`` evaluates them so too), fixed so the
+        loop compiles once. 1000: NIST's hardest problems take 300-800
         from their far starts.
       xtol: stop when the trust radius delta <= xtol |D params|.
       ftol: stop when actual and predicted relative cost reductions <= ftol
@@ -304,18 +305,29 @@ def levenberg_marquardt(
             radius = jnp.where(state.first, jnp.minimum(state.radius, step_norm), state.radius)
             trial = state.params + delta
 
-            r_new, J_new = residuals_and_jacobian(residual_fn, trial, data)
-            finite = jnp.all(jnp.isfinite(r_new)) & jnp.all(jnp.isfinite(J_new))
-            rnorm_new = jnp.where(finite, jnp.linalg.norm(r_new), jnp.inf)
+            def gain(rnorm_new):
+                """(gain ratio, actual, predicted, directional) of the step for the
+                trial's |r|: reductions relative to the cost |r|^2 (More 1978,
+                eqs. 4.4-4.5)."""
+                safe_rnorm = jnp.where(rnorm > 0, rnorm, 1.0)
+                actual = jnp.where(0.1 * rnorm_new < rnorm, 1.0 - (rnorm_new / safe_rnorm)**2, -1.0)
+                linear = (jnp.linalg.norm(J @ delta) / safe_rnorm)**2
+                damped = par * (step_norm / safe_rnorm)**2
+                predicted = linear + 2.0 * damped
+                ratio = jnp.where(predicted != 0, actual / jnp.where(predicted != 0, predicted, 1.0), 0.0)
+                return ratio, actual, predicted, -(linear + damped)
 
-            # Reductions relative to the cost |r|^2 (More 1978, eqs. 4.4-4.5).
-            safe_rnorm = jnp.where(rnorm > 0, rnorm, 1.0)
-            actual = jnp.where(0.1 * rnorm_new < rnorm, 1.0 - (rnorm_new / safe_rnorm)**2, -1.0)
-            linear = (jnp.linalg.norm(J @ delta) / safe_rnorm)**2
-            damped = par * (step_norm / safe_rnorm)**2
-            predicted = linear + 2.0 * damped
-            directional = -(linear + damped)
-            ratio = jnp.where(predicted != 0, actual / jnp.where(predicted != 0, predicted, 1.0), 0.0)
+            # The residuals alone at the trial; their Jacobian only where the
+            # step is taken (MINPACK's lmder does the same): an ensemble fit's
+            # Jacobian costs n times its residuals' simulations.
+            r_new = residual_fn(trial, data)
+            finite_r = jnp.all(jnp.isfinite(r_new))
+            wanted = finite_r & (gain(jnp.where(finite_r, jnp.linalg.norm(r_new), jnp.inf))[0]
+                                 >= config.accept_ratio)
+            J_new = jax.lax.cond(wanted, lambda: residuals_and_jacobian(residual_fn, trial, data)[1], lambda: J)
+            finite = finite_r & jnp.all(jnp.isfinite(J_new))
+            rnorm_new = jnp.where(finite, jnp.linalg.norm(r_new), jnp.inf)
+            ratio, actual, predicted, directional = gain(rnorm_new)
 
             # MINPACK's radius update: shrink by a factor in [0.1, 0.5] chosen from a
             # quadratic fit along the step, grow to twice the step on a good one.

@@ -428,16 +428,33 @@ def _saturating_problem(tmp_path, monkeypatch):
 def test_central_differences_ask_both_sides_and_say_so(tmp_path, monkeypatch):
     problem, truth, asked = _saturating_problem(tmp_path, monkeypatch)
     fit = draw_fit.fit_lm(problem, {"bond_modulus": 2e8}, step=0.1, max_iterations=30, central=True)
-    assert all(roles == ["centre", "step+:bond_modulus", "step-:bond_modulus"] for roles in asked)
+    # the centre of every step tried; both sides of it only where the step was taken
+    assert asked[0] == ["centre"] and asked[1] == ["step+:bond_modulus", "step-:bond_modulus"]
+    assert all(roles in (["centre"], ["step+:bond_modulus", "step-:bond_modulus"]) for roles in asked)
     assert fit.derivative.startswith("central finite differences of 0.1")
     assert fit.record()["derivative"] == fit.derivative
     assert abs(math.log10(fit.params["bond_modulus"] / truth)) < 0.02
     before = len(asked)
     forward = draw_fit.fit_lm(problem, {"bond_modulus": 2e8}, step=0.1, max_iterations=30)
-    assert len(asked) > before and all(roles == ["centre", "step:bond_modulus"] for roles in asked[before:])
+    assert len(asked) > before and all(roles in (["centre"], ["step:bond_modulus"]) for roles in asked[before:])
     assert forward.derivative.startswith("forward finite differences of 0.1")
     # the case central differences are for: from the flat side, the forward secant sees no slope
     assert abs(math.log10(forward.params["bond_modulus"] / truth)) > 0.5
+
+
+def test_a_rejected_step_costs_the_seeds_members_alone(tmp_path, monkeypatch):
+    """The LM asks for the Jacobian's members (one step per parameter and seed) only where it takes a
+    step: a step it rejects runs its centre's seeds only, and the simulations count just those."""
+    problem, truth, asked = _saturating_problem(tmp_path, monkeypatch)
+    fit = draw_fit.fit_lm(problem, {"bond_modulus": 2e6}, step=0.1, max_iterations=30)
+    centres = sum(roles == ["centre"] for roles in asked)
+    jacobians = sum(roles == ["step:bond_modulus"] for roles in asked)
+    assert centres + jacobians == len(asked) and asked[:2] == [["centre"], ["step:bond_modulus"]]
+    assert 1 <= jacobians < centres  # some steps were rejected, and ran no steps of their own
+    assert centres == fit.iterations + 1  # the start and every step tried
+    S = len(problem.seeds)
+    assert fit.simulations == S * (centres + jacobians) < 2 * S * centres  # the old cost: (1 + n) S each
+    assert abs(math.log10(fit.params["bond_modulus"] / truth)) < 0.02
 
 
 def test_central_differences_are_cut_at_the_bounds(tmp_path, monkeypatch):
@@ -451,7 +468,7 @@ def test_central_differences_are_cut_at_the_bounds(tmp_path, monkeypatch):
 
     monkeypatch.setattr(draw_fit.Evaluator, "run", spy)
     draw_fit.fit_lm(problem, {"bond_modulus": 1e9}, step=0.1, max_iterations=1, central=True)
-    centre, plus, minus = seen[0]
+    (centre,), (plus, minus) = seen[:2]  # the start, then its Jacobian's two sides
     assert centre == pytest.approx(1e9) and plus == pytest.approx(1e9)  # no step past the upper bound
     assert minus == pytest.approx(10 ** 8.6)  # 0.1 of the 4 decades below
 

@@ -200,3 +200,44 @@ def test_too_few_points_and_nan_raise():
         castro.fit([100.0, 200.0, 300.0, np.nan], [20.0, 35.0, 45.0, 50.0])
     with pytest.raises(ValueError):  # CalibrationInputError is a ValueError
         castro.fit([100.0, 200.0, 300.0, 400.0], [20.0, 35.0, 45.0])
+
+
+def test_the_jacobian_is_evaluated_only_where_a_step_is_taken():
+    """Each step tried costs one evaluation of the residuals; their Jacobian
+    is asked for at the start and at the steps taken only (as MINPACK's
+    lmder does): an ensemble's Jacobian costs n times its residuals' runs.
+    Rosenbrock's valley from (-1.2, 1) rejects some of its steps."""
+    def plain(p, data):
+        return jnp.stack([10.0 * (p[1] - p[0] ** 2), 1.0 - p[0]])
+
+    asked = {"residuals": [], "jacobian": []}
+
+    def on_host(p, kind):
+        p = np.asarray(p)
+        asked[kind].append(tuple(p))
+        r = np.array([10.0 * (p[1] - p[0] ** 2), 1.0 - p[0]])
+        return r if kind == "residuals" else (r, np.array([[-20.0 * p[0], 10.0], [-1.0, 0.0]]))
+
+    shapes = (jax.ShapeDtypeStruct((2,), jnp.float64), jax.ShapeDtypeStruct((2, 2), jnp.float64))
+
+    @jax.custom_jvp
+    def counted(p):
+        return jax.pure_callback(lambda x: on_host(x, "residuals"), shapes[0], p)
+
+    @counted.defjvp
+    def _(primals, tangents):
+        r, J = jax.pure_callback(lambda x: on_host(x, "jacobian"), shapes, primals[0])
+        return r, J @ tangents[0]
+
+    start = np.array([-1.2, 1.0])
+    reference = lm.levenberg_marquardt(plain)(start, None, jnp.zeros(2))
+    result = jax.jit(lm.levenberg_marquardt(lambda p, data: counted(p)))(start, None, jnp.zeros(2))
+    assert bool(result.converged) and np.allclose(result.params, [1.0, 1.0], atol=1e-8)
+    np.testing.assert_allclose(result.params, reference.params, rtol=0, atol=1e-12)
+    assert int(result.iterations) == int(reference.iterations)
+    tried, taken = asked["residuals"], asked["jacobian"]
+    assert len(tried) == int(result.iterations)  # one evaluation of the residuals per step tried
+    assert taken[0] == tuple(start) and set(taken[1:]) <= set(tried)
+    assert 1 <= len(taken) - 1 < len(tried)  # some steps were rejected, and those had no Jacobian
+    # every accepted step moved the parameters, so the Jacobian points are the path's distinct points
+    assert len(set(taken)) == len(taken)
