@@ -14,7 +14,8 @@ alike). Times are wall and process CPU time per step, median and min-max.
   forces onto the disks, the wall force or the compensated sums taken out
   (their forces zero, their history passed on); the step without any
   contact force is the rest (gravity, leapfrog, the state's bookkeeping).
-  The rebuild check is ``advance_steps`` (the run's loop) less the step.
+  ``advance_steps`` (the run's loop) less the step is its check and its
+  rebuilds of lists that moved (``advance_rebuilds`` of them per call).
 * The rebuild's parts (cell sort, pair search, the pair list's history
   carry, the wall keep mask, the wall search, the wall list's carry) are
   sorts, scatters and searches that XLA does not fuse with each other, and
@@ -367,7 +368,10 @@ def breakdown(r: dict) -> list[tuple]:
         row("the rest: gravity, leapfrog, bookkeeping", "step", v["wall"], v["wall_min"], v["wall_max"], v["cpu"],
             step["cpu"])
     a = t["advance_steps"]
-    rows.append(("rebuild check (advance_steps less step)", "step", a["wall"] - step["wall"], a["wall_min"] - step["wall_max"],
+    # advance_steps rebuilds where the state has moved (out["advance_rebuilds"] times in its steps):
+    # a rebuild of lists that moved, dearer than the repeated rebuilds of one state timed below.
+    rows.append((f"the run's loop less the step: its {r['advance_rebuilds']} rebuild(s) of moved lists, the check",
+                 "step", a["wall"] - step["wall"], a["wall_min"] - step["wall_max"],
                  a["wall_max"] - step["wall_min"], a["cpu"] - step["cpu"], 100 * (a["cpu"] - step["cpu"]) / step["cpu"]))
     row("rebuild", "rebuild", rebuild["wall"], rebuild["wall_min"], rebuild["wall_max"], rebuild["cpu"], rebuild["cpu"])
     h = t["harness"]
