@@ -266,22 +266,44 @@ def test_particle_list_when_every_disk_is_outside_the_grid():
 def test_cell_members_are_each_cells_lowest_ids(seed):
     """Every cell lists its alive disks' C lowest ids in increasing order, N
     after them, whatever C is beside the fullest cell (a stable sort of the
-    disks by cell, worked in numpy); its count says when one held more."""
+    disks by cell, worked in numpy), on either path (passes, or a sort past
+    MAX_PASSES); its count says when one held more."""
     pos, radius, alive = random_disks(seed)
     n = len(pos)
     cell = np.asarray(nb.cell_index(jnp.asarray(pos), GRID))
     cells = np.prod(GRID.padded_shape)
     fullest = np.bincount(cell[alive], minlength=cells).max()
     assert fullest >= 4 and not alive.all()
-    for c in (1, fullest - 1, fullest, fullest + 3):
+    # below, at and above the fullest cell; past MAX_PASSES (the sort); and, for the first 20 disks
+    # (a cluster of them in one cell), past N (N passes, the rest of the columns empty)
+    cases = [(n, c) for c in (1, fullest - 1, fullest, fullest + 3, nb.MAX_PASSES + 5)] + [(20, 25)]
+    for m, c in cases:
         grid = nb.Grid(GRID.origin, GRID.cell_size, GRID.nx, GRID.ny, int(c))
-        members, overflow, most = nb.cell_members(jnp.asarray(cell), jnp.asarray(alive), grid, return_count=True)
-        expected = np.full((cells, c), n)
+        members, overflow, most = nb.cell_members(jnp.asarray(cell[:m]), jnp.asarray(alive[:m]), grid,
+                                                  return_count=True)
+        expected = np.full((cells, c), m)
         for k in range(cells):
-            ids = np.flatnonzero((cell == k) & alive)[:c]
+            ids = np.flatnonzero((cell[:m] == k) & alive[:m])[:c]
             expected[k, :len(ids)] = ids
         np.testing.assert_array_equal(np.asarray(members), expected)
-        assert bool(overflow) == (fullest > c) and int(most) == fullest
+        most_expected = np.bincount(cell[:m][alive[:m]], minlength=cells).max()
+        assert bool(overflow) == (most_expected > c) and int(most) == most_expected
+    assert most_expected >= 2  # the 20 disks share a cell: the N passes had something to take
+
+
+def test_a_cell_holds_what_its_area_packs_but_never_more_than_every_slot():
+    """The default cell capacity is the area rule (cell area over the smallest disk's, + 2) up to the
+    number of slots: a flat surface made of one disk 1000 times a small one's radius sizes one cell of
+    20 m for disks of 1 cm (1.27 million by area), which then holds two."""
+    r = 0.01
+    materials = (ore(kn=5e7, ks=5e7), ore(name="big", kn=5e7, ks=5e7))
+    flat = scene_of(materials, dict(position=[[0.0, 1.2 * r], [0.0, -1000 * r]], radius=[r, 1000 * r],
+                                    material=["ore", "big"], fixed=[False, True]), [],
+                    domain=(-2.0, -2.0, 2.0, 2.0), skin=0.5 * r)
+    assert simulate.build(flat).model.grid.cell_capacity == 2
+    model = simulate.build(settling_scene("float64")).model
+    g, radius = model.grid, np.asarray(settling_scene("float64").radius)
+    assert g.cell_capacity == int(np.ceil(g.cell_size ** 2 / (np.pi * radius.min() ** 2))) + 2 < model.n
 
 
 def test_lists_hold_every_contact_after_half_a_skin(precision):

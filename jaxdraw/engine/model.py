@@ -182,7 +182,8 @@ def build(scene: Scene, *, materials_for_fill=()) -> Simulation:
     # A few much larger disks are searched apart, the cells sized by the rest.
     r_cells = nb.split_radius(radius)
     cell_size = 2 * (r_max if r_cells is None else r_cells) + skin
-    cell_capacity = scene.cell_capacity or int(math.ceil(cell_size**2 / (math.pi * r_min**2))) + 2
+    # A cell holds at most what its area packs, and never more than every slot.
+    cell_capacity = scene.cell_capacity or min(int(math.ceil(cell_size**2 / (math.pi * r_min**2))) + 2, n)
     grid = nb.Grid.covering(domain, cell_size, cell_capacity)
     large = None
     if r_cells is not None:

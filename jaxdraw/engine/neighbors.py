@@ -156,32 +156,48 @@ def cell_index(position, grid: Grid):
     return ix + px * iy
 
 
+MAX_PASSES = 32  # cell_members: above this many passes, a stable sort of the disks by cell
+
+
 def cell_members(cell, alive, grid: Grid, return_count: bool = False):
     """Members of each cell: [cells, C] particle indices (N where empty), overflow bool.
 
     A cell's members are its C lowest disk ids, in increasing order (what a
-    stable sort of the disks by cell would give). They are found in C passes,
-    each a scatter-min of the disks not yet taken onto their cells: on XLA's
-    CPU backend 15x faster than the sort (0.048 against 0.73 ms for the
-    7,332-disk peer scene, C = 4, benchmarks/README.md), the same lists bit
-    for bit.
+    stable sort of the disks by cell gives). They are found in min(C, N)
+    passes, each a scatter-min of the disks not yet taken onto their cells:
+    on XLA's CPU backend 15x faster than the sort (0.048 against 0.73 ms for
+    the 7,332-disk peer scene, C = 4, benchmarks/README.md), the same lists
+    bit for bit. A scene whose cells hold more than :data:`MAX_PASSES`
+    (one huge disk sizing the cells of small ones: a million slots) sorts
+    instead, as the passes are unrolled and each costs a pass over the disks.
     """
     n = cell.shape[0]
     px, py = grid.padded_shape
     n_cells = px * py
+    capacity = grid.cell_capacity
     # Dead disks go to a cell of their own past the grid, dropped below.
     cell = jnp.where(alive, cell, n_cells)
-    ids = jnp.arange(n, dtype=jnp.int32)
     count = jnp.zeros((n_cells + 1,), jnp.int32).at[cell].add(1)[:n_cells]
-    columns, taken = [], jnp.zeros((n,), bool)
-    for _ in range(grid.cell_capacity):
-        lowest = jnp.full((n_cells + 1,), n, jnp.int32).at[cell].min(jnp.where(taken, n, ids))
-        columns.append(lowest[:n_cells])
-        taken = taken | (lowest[cell] == ids)
-    members = jnp.stack(columns, axis=1)
+    passes = min(capacity, n)
+    if passes <= MAX_PASSES:
+        ids = jnp.arange(n, dtype=jnp.int32)
+        columns, taken = [], jnp.zeros((n,), bool)
+        for _ in range(passes):
+            lowest = jnp.full((n_cells + 1,), n, jnp.int32).at[cell].min(jnp.where(taken, n, ids))
+            columns.append(lowest[:n_cells])
+            taken = taken | (lowest[cell] == ids)
+        # Past N passes every cell is empty.
+        columns.extend([jnp.full((n_cells,), n, jnp.int32)] * (capacity - passes))
+        members = jnp.stack(columns, axis=1)
+    else:
+        order = jnp.argsort(cell, stable=True).astype(jnp.int32)
+        start = jnp.searchsorted(cell[order], jnp.arange(n_cells, dtype=cell.dtype), side="left")
+        slot = jnp.arange(capacity)
+        members = jnp.where(slot[None, :] < count[:, None],
+                            order[jnp.clip(start[:, None] + slot[None, :], 0, n - 1)], n)
     if return_count:
-        return members, jnp.any(count > grid.cell_capacity), jnp.max(count)
-    return members, jnp.any(count > grid.cell_capacity)
+        return members, jnp.any(count > capacity), jnp.max(count)
+    return members, jnp.any(count > capacity)
 
 
 def compact_flat(mask, capacity: int, *values, empty, return_count: bool = False):
