@@ -115,7 +115,6 @@ def grow(model: Model, state: State) -> tuple[Model, State]:
     return new_model, new_state
 
 
-
 # fit: a disk-pair list holding more than FIT_ABOVE x the most room a rebuild
 # has needed is cut to FIT_MARGIN x that (1.25, the margin grow gives).
 FIT_ABOVE = 1.5
