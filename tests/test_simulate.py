@@ -111,6 +111,32 @@ def test_spawn_and_remove_between_chunks():
     assert t0 > 0
 
 
+def test_spawn_refuses_a_disk_larger_than_the_cells_find_and_takes_one_at_the_limit():
+    """The cells are sized by the scene's largest disk (2 R + skin): a spawned
+    disk larger than (cell - skin) / 2 could touch a disk two cells away, which
+    the 3 x 3 search never meets, so spawn refuses it in words; two disks at the
+    limit, overlapping, are listed and pushed apart."""
+    import jax
+
+    scene = scene_of(
+        [ore(), wall()],
+        {"position": [[0.0, 0.01], [0.05, 0.01], [0.1, 0.01]], "radius": 0.01, "material": "ore"},
+        [{"points": [[-1.0, 0.0], [1.0, 0.0]], "material": "wall"}],
+        gravity=(0.0, 0.0), capacity=5, domain=(-1.0, -1.0, 1.0, 1.0), skin=0.002,
+    )
+    sim = simulate.build(scene)
+    model = sim.model
+    assert model.large is None
+    limit = 0.5 * (model.grid.cell_size - model.skin)
+    assert limit == pytest.approx(0.01)
+    with pytest.raises(simulate.SimulationError, match=r"slot 4, whose disks may be at most 0\.01 m"):
+        simulate.spawn(model, sim.state, [3, 4], [[0.5, 0.5], [0.7, 0.5]], [0.01, 0.013], [0, 0])
+    state = simulate.spawn(model, sim.state, [3, 4], [[0.5, 0.5], [0.5 + 1.9 * limit, 0.5]], [limit, limit], [0, 0])
+    state = jax.jit(lambda s: simulate.rollout(simulate.make_step(model), sim.params, s, 50)[0])(state)
+    gap = float(np.linalg.norm(np.asarray(state.position[4] - state.position[3])))
+    assert gap > 1.9 * limit + 1e-5  # they met: the overlap pushed them apart
+
+
 def test_host_loop_steps_equal_the_differentiable_rollout():
     """advance_steps (nested while loops, for speed) takes exactly the steps
     of rollout (a scan with a rebuild check in each step), rebuilds included."""

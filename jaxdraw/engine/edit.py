@@ -11,6 +11,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from jaxdraw.engine import neighbors as nb
 from jaxdraw.engine.model import Model, SimulationError
 from jaxdraw.engine.state import ContactList, State
 
@@ -48,15 +49,19 @@ def spawn(model: Model, state: State, ids, position, radius, material) -> State:
     ids = jnp.asarray(ids, jnp.int32)
     if bool(jnp.any(state.alive[ids])):
         raise SimulationError("spawn: some of the slots are alive")
-    if model.large is not None:
-        # The cells are sized for the radii the scene gave the other slots.
-        small = ~model.large.mask(model.n)[np.asarray(ids)]
-        r = np.broadcast_to(np.asarray(radius, float), small.shape)
-        if np.any(small & (r > model.large.radius * (1 + 1e-6))):
-            raise SimulationError(
-                f"spawn: a radius of {float(np.max(r[small])):g} m in a slot whose disks may be at most "
-                f"{model.large.radius:g} m (the scene's largest disks are searched apart; give a larger "
-                "disk a slot that held one)")
+    # The cells are sized for the radii the scene gave its slots: a larger disk would miss contacts.
+    slots = np.asarray(ids).reshape(-1)
+    limit = nb.radius_limits(model.grid, model.skin, model.n, model.large)[slots]
+    r = np.broadcast_to(np.asarray(radius, float), slots.shape)
+    over = r > limit * (1 + 1e-6)
+    if np.any(over):
+        k = int(np.argmax(over))
+        why = ("the scene's largest disks are searched apart; give a larger disk a slot that held one"
+               if model.large is not None else
+               "the neighbour cells are sized by the scene's largest disk; give the scene a slot of the "
+               "largest radius to come, alive or dead, when it is built")
+        raise SimulationError(f"spawn: a radius of {float(r[k]):g} m in slot {int(slots[k])}, whose disks may be "
+                              f"at most {float(limit[k]):g} m ({why})")
     dtype = model.dtype
     state = state.replace(
         contacts=_forget(state.contacts, ids, model.n, True),

@@ -146,6 +146,19 @@ class LargeDisks:
         return out
 
 
+def radius_limits(grid: Grid, skin: float, n: int, large: "LargeDisks | None" = None) -> np.ndarray:
+    """[n] the largest radius each slot may hold for the search to find every
+    pair within the skin [m]: two disks of slots searched by the 3 x 3 cells
+    must fit r_a + r_b + skin within a cell, so at most (cell - skin) / 2, or
+    the cells' R_small (``large.radius``) where the largest disks are searched
+    apart; a large slot's reach k cells each side, (k cell - skin) / 2."""
+    out = np.full(n, 0.5 * (grid.cell_size - skin))
+    if large is not None:
+        out[:] = large.radius
+        out[large.slots] = 0.5 * (large.reach * grid.cell_size - skin)
+    return out
+
+
 def cell_index(position, grid: Grid):
     """[N] int32 flat index of each disk's cell in the padded grid."""
     px, py = grid.padded_shape
