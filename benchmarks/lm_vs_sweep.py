@@ -14,13 +14,18 @@ of them. A grid's members serve every realisation, so only the LM's and the
 data's members are new per realisation; the counts are per fit all the same,
 as a user with one data set pays them. With --new-fit-seeds the fit seeds are drawn anew as well
 (1000 r + 500 + s), so that the errors include the fit seeds' scatter, which a stated error claims
-to cover: a grid's members then serve one realisation only.
+to cover: a grid's members then serve one realisation only. The LM's rows
+give its answer (the response surface's point where that was used, see
+calibration.draw_fit.response_surface) and, as method "lm best point", the
+LM's own best point of the same fit; --no-surface answers with the latter.
+--first-realisation R0 starts at r = R0 (fresh seeds for a second sample).
 
     python benchmarks/lm_vs_sweep.py [--folder DIR] [--setup benchmarks/shallow_tiny.json]
         [--max-draws 5] [--seeds 0,1,2,3] [--fit draw_damping,bond_modulus]
         [--truth draw_damping=0.5,bond_modulus=1e4] [--start draw_damping=0.8,bond_modulus=1e3]
         [--bounds draw_damping=0.1:0.9,bond_modulus=1e2:1e6] [--step 0.125] [--central]
-        [--targets draw_mass,barrier_sag] [--iterations 8] [--realisations 5] [--points 17,9,5] [--new-fit-seeds]
+        [--targets draw_mass,barrier_sag] [--iterations 8] [--realisations 5] [--first-realisation 1]
+        [--points 17,9,5] [--new-fit-seeds] [--no-surface]
         [--workers 2] [--out FILE.json]
 """
 
@@ -28,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import time
 from pathlib import Path
@@ -39,13 +45,18 @@ from calibration import draw_calibration
 from jaxdraw.draw import scenes
 
 
-def _errors(record: dict, problem, truth: dict) -> tuple[dict, dict]:
-    """(error against the truth, stated standard error), each on the parameter's scale."""
+def _errors(record: dict, problem, truth: dict, key: str = "params") -> tuple[dict, dict]:
+    """(error against the truth of record[key], stated standard error), each on the parameter's scale."""
     err, stated = {}, {}
     for p in problem.parameters:
-        err[p.name] = p.internal(record["params"][p.name]) - p.internal(truth[p.name])
+        err[p.name] = p.internal(record[key][p.name]) - p.internal(truth[p.name])
         stated[p.name] = record["stderr_log10"][p.name] if p.log else record["stderr"][p.name]
     return err, stated
+
+
+def _nanmean(values) -> float:
+    v = np.asarray(values, float)
+    return float(np.mean(v[np.isfinite(v)])) if np.isfinite(v).any() else math.nan
 
 
 def summarise(rows: list[dict], names: list[str]) -> dict:
@@ -57,9 +68,11 @@ def summarise(rows: list[dict], names: list[str]) -> dict:
             simulations=float(np.mean([r["simulations"] for r in mine])),
             wall_seconds=float(np.mean([r["wall_seconds"] for r in mine])),
             rms_error={n: float(np.sqrt(np.mean([r["error"][n] ** 2 for r in mine]))) for n in names},
-            mean_stated={n: float(np.mean([r["stated"][n] for r in mine])) for n in names},
-            within_2_stated={n: float(np.mean([abs(r["error"][n]) <= 2 * r["stated"][n] for r in mine]))
-                             for n in names},
+            mean_stated={n: _nanmean([r["stated"][n] for r in mine]) for n in names},
+            rms_error_over_stated={n: math.sqrt(_nanmean([(r["error"][n] / r["stated"][n]) ** 2 for r in mine]))
+                                   for n in names},
+            within_2_stated={n: _nanmean([abs(r["error"][n]) <= 2 * r["stated"][n] if math.isfinite(r["stated"][n])
+                                          else math.nan for r in mine]) for n in names},
             realisations=len(mine))
     return out
 
@@ -95,6 +108,8 @@ def main():
     ap.add_argument("--targets", default="draw_mass,barrier_sag")
     ap.add_argument("--iterations", type=int, default=8)
     ap.add_argument("--realisations", type=int, default=5)
+    ap.add_argument("--first-realisation", type=int, default=1)
+    ap.add_argument("--no-surface", dest="surface", action="store_false")
     ap.add_argument("--points", default="17,9,5", help="grid points per parameter, one sweep each ('' for none)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
@@ -111,14 +126,14 @@ def main():
     out = dict(args=vars(args), load_before=os.getloadavg(), started=time.strftime("%Y-%m-%d %H:%M:%S %Z"), rows=[])
     for method, points in runs:
         label = f"sweep {points}^{len(fit)}" if points else "lm central" if args.central else "lm"
-        for r in range(1, args.realisations + 1):
+        for r in range(args.first_realisation, args.first_realisation + args.realisations):
             data_seeds = [1000 * r + s for s in seeds]
             fit_seeds = [1000 * r + 500 + s for s in seeds] if args.new_fit_seeds else list(seeds)
             t0 = time.perf_counter()
             result, problem = draw_calibration.calibrate(
                 scene, fit, "twin:" + args.truth, Path(args.folder), method=method, start=_pairs(args.start),
                 step=args.step, central=args.central, iterations=args.iterations, points=points or 5,
-                twin_seeds=data_seeds, seeds=fit_seeds, **common)
+                surface=args.surface, twin_seeds=data_seeds, seeds=fit_seeds, **common)
             rec = result.record()
             err, stated = _errors(rec, problem, truth)
             row = dict(method=label, realisation=r, data_seeds=data_seeds, fit_seeds=fit_seeds,
@@ -128,6 +143,12 @@ def main():
                        load=os.getloadavg())
             out["rows"].append(row)
             print(json.dumps(row), flush=True)
+            if rec.get("lm_params") is not None and method == "lm":
+                best_err, _ = _errors(rec, problem, truth, "lm_params")
+                # its own stated error is not kept: the fit states the answer's
+                out["rows"].append(dict(row, method=label + " best point", params=rec["lm_params"], error=best_err,
+                                        stated={n: math.nan for n in fit}, surface=rec["surface"]))
+                row["surface"] = rec["surface"]
     out["summary"] = summarise(out["rows"], fit)
     out["load_after"] = os.getloadavg()
     print(table(out["summary"], fit))

@@ -66,8 +66,8 @@ Members already in DIR are not rerun (docs/ensemble.md).
     calibrate draw [--scene quick|paper] [--setup FILE.json] --fit NAME[,NAME...]
               --against paper|FILE.csv|twin:NAME=VALUE[,...] [--method lm|sweep|gradient]
               [--seeds 0,1] [--max-draws N] [--bounds NAME=LOW:HIGH ...] [--start NAME=V,...]
-              [--targets KIND,...] [--points N] [--iterations N] [--workers N | --scheduler ADDRESS]
-              --out DIR [--json]
+              [--targets KIND,...] [--points N] [--iterations N] [--step FRACTION] [--central]
+              [--no-surface] [--workers N | --scheduler ADDRESS] --out DIR [--json]
 
 It writes DIR/fit.json, history.csv, report.md, fit.png, surface.png, and
 the members under DIR/members/. Exit status 0 fitted; 2 bad usage or input;
@@ -359,6 +359,10 @@ def _draw_parser(commands) -> None:
     p.add_argument("--central", action="store_true",
                    help="lm: central differences, a step either side of each point (2n points per Jacobian "
                         "instead of n), for a parameter whose effect flattens at one end of its range")
+    p.add_argument("--no-surface", dest="surface", action="store_false",
+                   help="lm: answer with the LM's best point, not the least squares of a plane through every "
+                        "point the fit ran (which averages the chaos of single points, for one more point's "
+                        "members; used only where the plane fits its points)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--workers", type=_positive_int, metavar="N", help="processes of the local pool")
     where.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster, e.g. tcp://HOST:8786")
@@ -396,7 +400,7 @@ def _draw(args) -> int:
             scene, [n.strip() for n in args.fit_names.split(",") if n.strip()], args.against, out, method=args.method,
             seeds=args.seeds, max_draws=args.max_draws, bounds=bounds, start=start, targets=targets,
             workers=args.workers, scheduler=args.scheduler, points=args.points, step=args.step,
-            iterations=args.iterations, central=args.central, on_progress=_print_progress)
+            iterations=args.iterations, central=args.central, surface=args.surface, on_progress=_print_progress)
     except (CalibrationInputError, ValueError, OSError, ImportError) as err:
         return _error(str(err))
     except KeyboardInterrupt:

@@ -93,8 +93,8 @@ def calibrate(scene: Union[str, DrawSetup], fit: Sequence[str], against: str, ou
               method: str = "lm", seeds: Sequence[int] = (0, 1), max_draws: Optional[int] = None,
               bounds: Optional[dict] = None, start: Optional[dict] = None, targets: Optional[Sequence[str]] = None,
               workers: Optional[int] = None, scheduler=None, points: int = 5, step: float = 0.1,
-              iterations: int = 8, central: bool = False, twin_seeds: Optional[Sequence[int]] = None,
-              on_progress=None):
+              iterations: int = 8, central: bool = False, surface: bool = True,
+              twin_seeds: Optional[Sequence[int]] = None, on_progress=None):
     """Fit ``fit`` (names) of ``scene`` to ``against``; returns (DrawFit, Problem).
 
     twin_seeds: the seeds of a twin's data (default each fit seed +
@@ -120,12 +120,12 @@ def calibrate(scene: Union[str, DrawSetup], fit: Sequence[str], against: str, ou
     with pool:
         return _calibrate(scene, fit, against, out, runner, method=method, seeds=seeds, max_draws=max_draws,
                           bounds=bounds, start=start, targets=targets, points=points, step=step,
-                          iterations=iterations, central=central, twin_seeds=twin_seeds,
+                          iterations=iterations, central=central, surface=surface, twin_seeds=twin_seeds,
                           on_progress=on_progress)
 
 
 def _calibrate(scene, fit, against, out, runner: dict, *, method, seeds, max_draws, bounds, start, targets,
-               points, step, iterations, central, twin_seeds, on_progress):
+               points, step, iterations, central, surface, twin_seeds, on_progress):
     if method not in METHODS:
         raise CalibrationInputError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     if method == "gradient":
@@ -176,4 +176,4 @@ def _calibrate(scene, fit, against, out, runner: dict, *, method, seeds, max_dra
             raise CalibrationInputError(f"the start of {p.name} must be a number, got {v!r}")
         values[p.name] = min(max(float(v), p.low), p.high)
     return draw_fit.fit_lm(problem, values, step=step, max_iterations=iterations, central=central,
-                           on_progress=on_progress), problem
+                           surface=surface, on_progress=on_progress), problem

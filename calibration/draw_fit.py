@@ -65,7 +65,8 @@ from calibration.draw_params import Parameter
 from calibration.lm import CalibrationInputError
 from jaxdraw.draw.scenes import DrawSetup
 
-__all__ = ["Problem", "DrawFit", "Evaluator", "fit_lm", "sweep"]
+__all__ = ["Problem", "DrawFit", "Evaluator", "fit_lm", "sweep", "response_surface", "surface_point",
+           "SURFACE_REACH", "SURFACE_LEVEL"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,6 +128,8 @@ class DrawFit:
     stderr_log10: dict = dataclasses.field(default_factory=dict)
     derivative: str = ""
     start_fitted: Optional[np.ndarray] = None  # lm: the seeds' mean at the start, beside ``fitted``
+    lm_params: Optional[dict] = None  # lm: the LM's best point, where the response surface moved the answer
+    surface: Optional[dict] = None  # lm: the response surface (points, lack_of_fit, used, why), or None
 
     def record(self) -> dict:
         """fit.json's content."""
@@ -134,7 +137,8 @@ class DrawFit:
                     iterations=self.iterations, simulations=self.simulations, wall_seconds=self.wall_seconds,
                     workers=self.workers, chi2=self.chi2, dof=self.dof, status=self.status,
                     converged=self.converged, hangup_share=self.hangup_share, stderr_log10=self.stderr_log10,
-                    derivative=self.derivative)
+                    derivative=self.derivative,
+                    **({} if self.lm_params is None else dict(lm_params=self.lm_params, surface=self.surface)))
 
 
 class Evaluator:
@@ -243,7 +247,7 @@ def _moved(u, k: int, value: float) -> np.ndarray:
 
 
 def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: int = 8,
-           xtol: float = 1e-2, central: bool = False, on_progress=None) -> DrawFit:
+           xtol: float = 1e-2, central: bool = False, surface: bool = True, on_progress=None) -> DrawFit:
     """Levenberg-Marquardt from ``start`` ({name: value}) with ensemble finite differences.
 
     step: the forward difference, a fraction of each parameter's bounds'
@@ -257,7 +261,10 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
     centre, for a parameter whose effect flattens towards one end of its
     range (a barrier stiff enough to bridge the column). The weights come
     from the seed scatter at the start point and its steps (pooled over
-    those points' seeds), fixed for the fit.
+    those points' seeds), fixed for the fit. surface: the answer from a
+    linear response surface through every point the fit ran
+    (:func:`response_surface`), where it fits them, at the cost of one more
+    point's S members; False: the LM's best point.
     """
     import jax
     import jax.numpy as jnp
@@ -288,7 +295,7 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
         key = tuple(np.round(u, 12))
         if key not in cache:
             u = np.array([p.internal(p.external(x)) for p, x in zip(pars, u)])  # onto the bounds
-            cache[key] = dict(u=u, vecs=ev.run([("centre", u)]), J=None)
+            cache[key] = dict(u=u, vecs=ev.run([("centre", u)]), J=None, points=[u])
         entry = cache[key]
         u = entry["u"]
         if jacobian and entry["J"] is None:
@@ -302,6 +309,7 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
                 h = np.where(u + h > hi + 1e-12, -h, h)
                 points = [(f"step:{p.name}", _moved(u, k, u[k] + h[k])) for k, p in enumerate(pars)]
             entry["vecs"] = np.concatenate([entry["vecs"], ev.run(points)])
+            entry["points"] = entry["points"] + [v for _, v in points]
             vecs = entry["vecs"]
             if state["sigma"] is None:
                 if not np.all(np.isfinite(vecs[0])):
@@ -337,6 +345,7 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
     r, J = host(np.asarray(result.params))  # the point the fit ended at: the start or a step taken
     fitted = cache[tuple(np.round(np.asarray(result.params, float), 12))]
     u, centre, vecs = fitted["u"], fitted["centre"], fitted["vecs"]
+    lm_params = {p.name: p.external(x) for p, x in zip(pars, u)}
     start_centre = cache[tuple(np.round(u0, 12))]["centre"]
     chi2, dof = float(np.sum(r**2)), K - n
     # The residuals' errors, correlated from draw to draw: the seeds' variances at the fitted point and its
@@ -344,7 +353,37 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
     sigma = state["sigma"]
     every = np.concatenate([v["vecs"] for v in cache.values()])
     noise = objectives.scatter_covariance(problem.targets, vecs, S, pooled=every) / np.outer(sigma, sigma)
-    cov = _covariance(J, noise, chi2)
+    slope, misfit, told = J, chi2, None
+    if surface:
+        at = np.concatenate([np.asarray(v["points"]) for v in cache.values()])
+        means = np.nanmean(every, axis=1) if S > 1 else every[:, 0]
+        floor = np.concatenate([np.full(t.value.size, t.floor) for t in problem.targets])
+        point_sd = np.sqrt(np.diag(objectives.seed_covariance(every)) / S + floor**2)
+        finite = np.isfinite(every)
+        noise_dof = float(np.min(np.sum(np.maximum(np.sum(finite, axis=1) - 1, 0), axis=0)))
+        rs = response_surface(at, means, point_sd, u, np.array([step * p.width() for p in pars]), noise_dof)
+        told = dict(points=int(len(at)), lack_of_fit=rs["lack_of_fit"], limit=rs["limit"], used=False,
+                    why=rs["why"])
+        if rs["why"] is None:
+            u_rs = surface_point(rs["intercept"], rs["slope"], ref, sigma, u, lo, hi)
+            key = tuple(np.round(u_rs, 12))
+            if key not in cache:
+                # Onto the bounds as the LM's points are; the seeds' members there.
+                u_rs = np.array([p.internal(p.external(x)) for p, x in zip(pars, u_rs)])
+                cache[key] = dict(u=u_rs, vecs=ev.run([("surface", u_rs)]), J=None, points=[u_rs])
+            v_rs = cache[key]["vecs"][0]
+            with np.errstate(all="ignore"):
+                mean_rs = np.nanmean(v_rs, axis=0) if S > 1 else v_rs[0]  # as the LM's centres: a seed may be missing
+            if np.all(np.isfinite(mean_rs)):
+                u, vecs, centre = cache[key]["u"], cache[key]["vecs"], mean_rs
+                chi2 = float(np.sum(((centre - ref) / sigma) ** 2))
+                slope = rs["slope"] / sigma[:, None]
+                b = (ref - rs["intercept"]) / sigma - slope @ (u - fitted["u"])
+                misfit = float(b @ b)  # the plane's chi^2 at its point: less chaos than one point's
+                told.update(used=True)
+            else:
+                told.update(why=f"its point's members cannot give {_missing(cache[key]['vecs'], problem.targets)}")
+    cov = _covariance(slope, noise, misfit)
     stderr, corr, log10 = _external_stderr(pars, u, cov)
     status = Status(int(result.status)).message
     return DrawFit("lm", {p.name: p.external(x) for p, x in zip(pars, u)}, stderr, corr, int(result.iterations),
@@ -352,7 +391,75 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
                    state["sigma"], ev.hangup_share(u), ev.history, converged=bool(result.converged),
                    stderr_log10=log10, start_fitted=start_centre,
                    derivative=(f"{'central' if central else 'forward'} finite differences of {step:g} of each "
-                               "parameter's bounds' width (on its scale), common random numbers, mean over the seeds"))
+                               "parameter's bounds' width (on its scale), common random numbers, mean over the seeds"),
+                   lm_params=lm_params, surface=told)
+
+
+# The response surface's weights fall off as exp(-|d / (SURFACE_REACH h)|^2 / 2),
+# d the distance from the LM's best point, h the forward step, per parameter.
+SURFACE_REACH = 4.0
+# The surface is used unless its lack of fit is significant at this level: the
+# mean square of its points' weighted residuals over their seed noise, against
+# the F distribution of that ratio where the plane is right (its degrees of
+# freedom over the noise's). A plane that does not fit its points (a curved,
+# noise-free response) would trade the chaos for a bias.
+SURFACE_LEVEL = 0.01
+
+
+def response_surface(points: np.ndarray, means: np.ndarray, noise_sd: np.ndarray, centre: np.ndarray,
+                     h: np.ndarray, noise_dof: float = math.inf) -> dict:
+    """A plane m(u) = intercept + slope (u - centre) through the seeds' mean
+    vectors ``means`` [P, K] at the ``points`` [P, n] (internal coordinates)
+    a fit ran, by weighted least squares (weights by distance from
+    ``centre``, :data:`SURFACE_REACH` steps ``h`` [n]); a point with a missing
+    number is left out. The response surface of Box and Wilson (1951): each
+    point's mean carries its own chaos, which a plane through many points
+    averages, where the LM's best point is the one whose chaos happened to
+    favour it.
+
+    Returns dict(intercept [K], slope [K, n], lack_of_fit: the weighted mean
+    square of the residuals over noise_sd [K] (a point mean's seed noise,
+    estimated with ``noise_dof`` degrees of freedom) per degree of freedom,
+    limit: the F distribution's 1 - :data:`SURFACE_LEVEL` quantile for it,
+    why: None where the plane is usable, else the reason in words (too few
+    points, points on a line, or a lack of fit above the limit))."""
+    from scipy import stats
+
+    P, n = points.shape
+    ok = np.all(np.isfinite(means), axis=1)
+    d = points[ok] - centre
+    w = np.exp(-0.5 * np.sum((d / (SURFACE_REACH * h)) ** 2, axis=1))
+    X = np.hstack([np.ones((len(d), 1)), d])
+    root = np.sqrt(w)[:, None]
+    out = dict(intercept=None, slope=None, lack_of_fit=math.nan, limit=math.nan, why=None)
+    if len(d) < n + 2:
+        out["why"] = f"{len(d)} points with every number, too few for a plane in {n} parameters and its lack of fit"
+        return out
+    coef, _, rank, _ = np.linalg.lstsq(X * root, means[ok] * root, rcond=None)
+    if rank < n + 1:
+        out["why"] = "the points lie on a line (no plane through them)"
+        return out
+    residual = (means[ok] - X @ coef) / np.where(noise_sd > 0, noise_sd, 1.0)
+    dof = (float(np.sum(w)) - (n + 1)) * means.shape[1]
+    lack = float(np.sum(w[:, None] * residual**2) / dof) if dof > 0 else math.inf
+    q = 1.0 - SURFACE_LEVEL
+    limit = (math.nan if dof <= 0 else float(stats.chi2.ppf(q, dof) / dof) if math.isinf(noise_dof)
+             else float(stats.f.ppf(q, dof, noise_dof)))
+    out.update(intercept=coef[0], slope=coef[1:].T, lack_of_fit=lack, limit=limit)
+    if not lack <= limit:
+        out["why"] = (f"its points scatter about it by {lack:.3g} times their seed noise (more than {limit:.3g}, "
+                      f"significant at {SURFACE_LEVEL:g}): the response is not a plane here")
+    return out
+
+
+def surface_point(intercept: np.ndarray, slope: np.ndarray, reference: np.ndarray, sigma: np.ndarray,
+                  centre: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """The point [n] of least weighted squares ((plane - reference) / sigma)
+    of the plane of :func:`response_surface`, onto the bounds."""
+    a = slope / sigma[:, None]
+    b = (reference - intercept) / sigma
+    du = np.linalg.lstsq(a, b, rcond=None)[0]
+    return np.clip(centre + du, low, high)
 
 
 def sweep(problem: Problem, points: int = 5, *, on_progress=None) -> DrawFit:

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from calibration.draw_fit import DrawFit, Problem
+from calibration.draw_fit import SURFACE_REACH, DrawFit, Problem
 
 __all__ = ["units", "history_csv", "misfit", "report_text", "curve_figure", "surface_figure"]
 
@@ -81,6 +81,18 @@ def report_text(fit: DrawFit, problem: Problem, against: str) -> str:
               f"chi^2 = {fit.chi2:.3g} over {fit.dof} degrees of freedom."]
     if fit.derivative:
         lines += ["", f"Jacobian: {fit.derivative}."]
+    rs = fit.surface
+    if rs is not None:
+        best = ", ".join(f"{k} = {_g(v)}" for k, v in (fit.lm_params or {}).items())
+        if rs["used"]:
+            lines += ["", f"Answer: the least squares of a plane through the seeds' means at the {rs['points']} "
+                      f"points the fit ran (a response surface, weighted within {_g(SURFACE_REACH)} steps of the "
+                      f"LM's best point, {best}; it averages the chaos of single points); its points scatter "
+                      f"about it by {_g(rs['lack_of_fit'])} times their seed noise (at most {_g(rs['limit'])} "
+                      "for a plane). The numbers below are its own point's members'."]
+        else:
+            lines += ["", f"Answer: the LM's best point. A plane through the {rs['points']} points the fit ran "
+                      f"was not used: {rs['why']}."]
     if len(problem.parameters) > 1:
         names = problem.names
         lines += ["", "Correlation:", "", "| | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]

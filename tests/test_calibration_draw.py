@@ -455,6 +455,88 @@ def test_a_rejected_step_costs_the_seeds_members_alone(tmp_path, monkeypatch):
     S = len(problem.seeds)
     assert fit.simulations == S * (centres + jacobians) < 2 * S * centres  # the old cost: (1 + n) S each
     assert abs(math.log10(fit.params["bond_modulus"] / truth)) < 0.02
+    # A curved response without chaos: no plane fits its points, and the answer is the LM's own.
+    assert not fit.surface["used"] and "not a plane" in fit.surface["why"]
+    assert fit.surface["lack_of_fit"] > fit.surface["limit"] > 1
+    assert fit.params == fit.lm_params and fit.record()["surface"] == fit.surface
+
+
+def test_a_plane_through_the_points_is_found_and_refused_where_it_cannot_be():
+    rng = np.random.default_rng(3)
+    points = rng.uniform(-1, 1, (12, 2))
+    slope = np.array([[1.0, -2.0], [0.5, 3.0], [2.0, 0.0]])
+    means = 5.0 + points @ slope.T
+    rs = draw_fit.response_surface(points, means, np.ones(3), np.zeros(2), np.ones(2))
+    assert rs["why"] is None and rs["lack_of_fit"] < 1e-20
+    np.testing.assert_allclose(rs["intercept"], 5.0)
+    np.testing.assert_allclose(rs["slope"], slope, atol=1e-12)
+    ref = means[4]
+    np.testing.assert_allclose(draw_fit.surface_point(rs["intercept"], rs["slope"], ref, np.ones(3), np.zeros(2),
+                                                      -np.ones(2), np.ones(2)), points[4], atol=1e-12)
+    # the least squares lands outside the bounds: onto them
+    far = draw_fit.surface_point(rs["intercept"], rs["slope"], 5.0 + slope @ [3.0, 0.0], np.ones(3), np.zeros(2),
+                                 -np.ones(2), np.ones(2))
+    assert far[0] == 1.0
+    line = np.column_stack([points[:, 0], 2 * points[:, 0]])
+    assert "on a line" in draw_fit.response_surface(line, means, np.ones(3), np.zeros(2), np.ones(2))["why"]
+    assert "too few" in draw_fit.response_surface(points[:3], means[:3], np.ones(3), np.zeros(2), np.ones(2))["why"]
+    missing = means.copy()
+    missing[:9, 0] = np.nan  # left out: 3 points remain
+    assert "3 points" in draw_fit.response_surface(points, missing, np.ones(3), np.zeros(2), np.ones(2))["why"]
+    curved = means + 4.0 * points[:, :1] ** 2
+    bent = draw_fit.response_surface(points, curved, np.full(3, 0.1), np.zeros(2), np.ones(2), noise_dof=30)
+    assert bent["lack_of_fit"] > bent["limit"] > 1 and "not a plane" in bent["why"]
+    # the same residuals over a noise as large as they are: a plane, within its noise
+    noisy = draw_fit.response_surface(points, curved, np.full(3, 2.0), np.zeros(2), np.ones(2), noise_dof=30)
+    assert noisy["why"] is None and noisy["lack_of_fit"] < noisy["limit"]
+
+
+def _chaotic_problem(tmp_path, monkeypatch, salt):
+    """A one-parameter stand-in with chaos: four numbers rising linearly with log10 of the modulus,
+    each member's own noise (sd 0.6) drawn anew at every point and seed, as a chaotic draw's differs
+    between parameter points beyond its chaos floor. The reference is the truth's clean numbers."""
+    params = draw_params.parameters(["bond_modulus"], scenes.quick_setup(), {"bond_modulus": (1e5, 1e9)})
+    slope = np.array([1.0, 2.0, 3.0, 4.0])
+
+    def numbers(modulus, seed):
+        x = math.log10(modulus)
+        noise = np.random.default_rng([salt, seed, int(round(x * 1e9))]).normal(0.0, 0.6, 4)
+        return slope * x + noise
+
+    truth = 2e7
+    target = draw_objectives.Target("draw_mass", np.arange(1, 5), slope * math.log10(truth), np.zeros(4), 0.0)
+    problem = draw_fit.Problem(scenes.quick_setup(), tuple(params), (target,), (0, 1, 2, 3), tmp_path)
+    roles = []
+
+    def run(self, points):
+        roles.extend(role for role, _ in points)
+        self.keys.update((tuple(np.round(u, 12)), s) for _, u in points for s in problem.seeds)
+        return np.array([[numbers(self.values(u)["bond_modulus"], s) for s in problem.seeds] for _, u in points])
+
+    monkeypatch.setattr(draw_fit.Evaluator, "run", run)
+    return problem, truth, roles
+
+
+def test_the_response_surface_averages_the_chaos_that_picks_the_lm_s_best_point(tmp_path, monkeypatch):
+    """Over realisations of the members' chaos, the plane through every point a fit ran lies nearer
+    the truth than the LM's best point (the one whose noise happened to favour it), for the S members
+    of its own point; its stated error is the plane's slope's."""
+    surface, best = [], []
+    for salt in range(8):
+        problem, truth, roles = _chaotic_problem(tmp_path, monkeypatch, salt)
+        fit = draw_fit.fit_lm(problem, {"bond_modulus": 1e6}, step=0.1, max_iterations=8)
+        assert fit.surface["used"] and fit.surface["why"] is None and fit.surface["lack_of_fit"] < fit.surface["limit"]
+        assert roles.count("surface") == 1 and roles[-1] == "surface"
+        assert fit.simulations == len(problem.seeds) * len(roles)
+        assert fit.record()["lm_params"] == fit.lm_params != fit.params
+        assert 0 < fit.stderr_log10["bond_modulus"] < 0.2
+        surface.append(math.log10(fit.params["bond_modulus"] / truth))
+        best.append(math.log10(fit.lm_params["bond_modulus"] / truth))
+    rms = lambda e: math.sqrt(np.mean(np.square(e)))  # noqa: E731
+    assert rms(surface) < 0.8 * rms(best)
+    off, _, roles = _chaotic_problem(tmp_path, monkeypatch, 0)
+    plain = draw_fit.fit_lm(off, {"bond_modulus": 1e6}, step=0.1, max_iterations=8, surface=False)
+    assert "surface" not in roles and plain.params == plain.lm_params and plain.surface is None
 
 
 def test_central_differences_are_cut_at_the_bounds(tmp_path, monkeypatch):
