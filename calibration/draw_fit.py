@@ -66,7 +66,7 @@ from calibration.lm import CalibrationInputError
 from jaxdraw.draw.scenes import DrawSetup
 
 __all__ = ["Problem", "DrawFit", "Evaluator", "fit_lm", "sweep", "response_surface", "surface_point",
-           "SURFACE_REACH", "SURFACE_LEVEL"]
+           "SURFACE_REACH", "SURFACE_LEVEL", "SURFACE_WORSE"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -374,15 +374,22 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
             v_rs = cache[key]["vecs"][0]
             with np.errstate(all="ignore"):
                 mean_rs = np.nanmean(v_rs, axis=0) if S > 1 else v_rs[0]  # as the LM's centres: a seed may be missing
-            if np.all(np.isfinite(mean_rs)):
-                u, vecs, centre = cache[key]["u"], cache[key]["vecs"], mean_rs
-                chi2 = float(np.sum(((centre - ref) / sigma) ** 2))
+            chi2_rs = float(np.sum(((mean_rs - ref) / sigma) ** 2))
+            worse = chi2 + SURFACE_WORSE * math.sqrt(2.0 * max(dof, 1))
+            told.update(params={p.name: p.external(x) for p, x in zip(pars, cache[key]["u"])},
+                        chi2=chi2_rs if math.isfinite(chi2_rs) else None)
+            if not np.all(np.isfinite(mean_rs)):
+                told.update(why=f"its point's members cannot give {_missing(cache[key]['vecs'], problem.targets)}")
+            elif chi2_rs > worse:
+                told.update(why=f"its point's members fit the data worse than the LM's best point's (chi^2 "
+                                f"{chi2_rs:.3g} against {chi2:.3g}, more than {SURFACE_WORSE:g} sqrt(2 dof) above): "
+                                "the plane does not describe the response between its points")
+            else:
+                u, vecs, centre, chi2 = cache[key]["u"], cache[key]["vecs"], mean_rs, chi2_rs
                 slope = rs["slope"] / sigma[:, None]
                 b = (ref - rs["intercept"]) / sigma - slope @ (u - fitted["u"])
                 misfit = float(b @ b)  # the plane's chi^2 at its point: less chaos than one point's
                 told.update(used=True)
-            else:
-                told.update(why=f"its point's members cannot give {_missing(cache[key]['vecs'], problem.targets)}")
     cov = _covariance(slope, noise, misfit)
     stderr, corr, log10 = _external_stderr(pars, u, cov)
     status = Status(int(result.status)).message
@@ -398,6 +405,10 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
 # The response surface's weights fall off as exp(-|d / (SURFACE_REACH h)|^2 / 2),
 # d the distance from the LM's best point, h the forward step, per parameter.
 SURFACE_REACH = 4.0
+# Its answer is kept unless its own members' chi^2 exceeds the LM's best
+# point's by more than this many standard deviations of a chi^2, sqrt(2 dof):
+# a plane through points that chaos scatters widely can still miss the response.
+SURFACE_WORSE = 2.0
 # The surface is used unless its lack of fit is significant at this level: the
 # mean square of its points' weighted residuals over their seed noise, against
 # the F distribution of that ratio where the plane is right (its degrees of
@@ -455,10 +466,20 @@ def response_surface(points: np.ndarray, means: np.ndarray, noise_sd: np.ndarray
 def surface_point(intercept: np.ndarray, slope: np.ndarray, reference: np.ndarray, sigma: np.ndarray,
                   centre: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
     """The point [n] of least weighted squares ((plane - reference) / sigma)
-    of the plane of :func:`response_surface`, onto the bounds."""
+    of the plane of :func:`response_surface` within the bounds low..high [n],
+    and along a direction the plane does not tilt in, at ``centre``: a ridge
+    of 1e-6 of its largest singular value. It may lie beyond the points the
+    plane went through: :func:`fit_lm` runs its members and keeps it only
+    where they fit the data about as well as the LM's best point's."""
+    from scipy.optimize import lsq_linear
+
     a = slope / sigma[:, None]
     b = (reference - intercept) / sigma
-    du = np.linalg.lstsq(a, b, rcond=None)[0]
+    n = a.shape[1]
+    ridge = 1e-6 * max(float(np.linalg.norm(a, 2)), 1e-300)
+    lo, hi = np.minimum(low - centre, 0.0), np.maximum(high - centre, 0.0)
+    du = lsq_linear(np.vstack([a, ridge * np.eye(n)]), np.concatenate([b, np.zeros(n)]),
+                    bounds=(lo, hi + 1e-300 * (hi <= lo)), method="bvls").x
     return np.clip(centre + du, low, high)
 
 

@@ -160,7 +160,11 @@ def surface_figure(fit: DrawFit, problem: Problem):
             ax.set(xlabel=label[0], ylabel=label[1])
     else:
         centres = [r for r in fit.history if r["role"] == "centre" and r["seed"] == problem.seeds[0]]
-        ax.plot([r[names[0]] for r in centres], "o-")
+        ax.plot([r[names[0]] for r in centres], "o-", label="centres tried")
+        answer = [r for r in fit.history if r["role"] == "surface" and r["seed"] == problem.seeds[0]]
+        if answer:
+            ax.plot([len(centres)], [answer[0][names[0]]], "*", markersize=12, label="response surface")
+            ax.legend()
         ax.set(xlabel="evaluation", ylabel=names[0], title="LM path")
     fig.tight_layout()
     return fig

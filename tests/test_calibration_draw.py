@@ -491,27 +491,30 @@ def test_a_plane_through_the_points_is_found_and_refused_where_it_cannot_be():
     assert noisy["why"] is None and noisy["lack_of_fit"] < noisy["limit"]
 
 
-def _chaotic_problem(tmp_path, monkeypatch, salt):
+def _chaotic_problem(tmp_path, monkeypatch, salt, surface_offset=0.0):
     """A one-parameter stand-in with chaos: four numbers rising linearly with log10 of the modulus,
     each member's own noise (sd 0.6) drawn anew at every point and seed, as a chaotic draw's differs
-    between parameter points beyond its chaos floor. The reference is the truth's clean numbers."""
+    between parameter points beyond its chaos floor. The reference is the truth's clean numbers.
+    surface_offset: added to the members of the response surface's point (a plane that misses)."""
     params = draw_params.parameters(["bond_modulus"], scenes.quick_setup(), {"bond_modulus": (1e5, 1e9)})
     slope = np.array([1.0, 2.0, 3.0, 4.0])
 
     def numbers(modulus, seed):
         x = math.log10(modulus)
-        noise = np.random.default_rng([salt, seed, int(round(x * 1e9))]).normal(0.0, 0.6, 4)
+        noise = np.random.default_rng([salt, seed, int(round(x * 1e9))]).normal(0.0, 0.6, slope.size)
         return slope * x + noise
 
     truth = 2e7
-    target = draw_objectives.Target("draw_mass", np.arange(1, 5), slope * math.log10(truth), np.zeros(4), 0.0)
+    target = draw_objectives.Target("draw_mass", np.arange(1, slope.size + 1), slope * math.log10(truth),
+                                    np.zeros(slope.size), 0.0)
     problem = draw_fit.Problem(scenes.quick_setup(), tuple(params), (target,), (0, 1, 2, 3), tmp_path)
     roles = []
 
     def run(self, points):
         roles.extend(role for role, _ in points)
         self.keys.update((tuple(np.round(u, 12)), s) for _, u in points for s in problem.seeds)
-        return np.array([[numbers(self.values(u)["bond_modulus"], s) for s in problem.seeds] for _, u in points])
+        return np.array([[numbers(self.values(u)["bond_modulus"], s) + (surface_offset if role == "surface" else 0.0)
+                          for s in problem.seeds] for role, u in points])
 
     monkeypatch.setattr(draw_fit.Evaluator, "run", run)
     return problem, truth, roles
@@ -521,22 +524,36 @@ def test_the_response_surface_averages_the_chaos_that_picks_the_lm_s_best_point(
     """Over realisations of the members' chaos, the plane through every point a fit ran lies nearer
     the truth than the LM's best point (the one whose noise happened to favour it), for the S members
     of its own point; its stated error is the plane's slope's."""
-    surface, best = [], []
+    surface, best, used = [], [], 0
     for salt in range(8):
         problem, truth, roles = _chaotic_problem(tmp_path, monkeypatch, salt)
         fit = draw_fit.fit_lm(problem, {"bond_modulus": 1e6}, step=0.1, max_iterations=8)
-        assert fit.surface["used"] and fit.surface["why"] is None and fit.surface["lack_of_fit"] < fit.surface["limit"]
+        assert fit.surface["lack_of_fit"] < fit.surface["limit"]  # a plane, within the chaos
         assert roles.count("surface") == 1 and roles[-1] == "surface"
         assert fit.simulations == len(problem.seeds) * len(roles)
-        assert fit.record()["lm_params"] == fit.lm_params != fit.params
+        assert fit.record()["lm_params"] == fit.lm_params and fit.record()["surface"] == fit.surface
         assert 0 < fit.stderr_log10["bond_modulus"] < 0.2
+        if fit.surface["used"]:
+            used += 1
+            assert fit.surface["why"] is None and fit.params == fit.surface["params"] != fit.lm_params
+            assert fit.chi2 == fit.surface["chi2"]
+        else:  # its own members happened to fit worse: the LM's point stands
+            assert "fit the data worse" in fit.surface["why"] and fit.params == fit.lm_params
         surface.append(math.log10(fit.params["bond_modulus"] / truth))
         best.append(math.log10(fit.lm_params["bond_modulus"] / truth))
     rms = lambda e: math.sqrt(np.mean(np.square(e)))  # noqa: E731
-    assert rms(surface) < 0.8 * rms(best)
+    assert used >= 6 and rms(surface) < 0.8 * rms(best)
     off, _, roles = _chaotic_problem(tmp_path, monkeypatch, 0)
     plain = draw_fit.fit_lm(off, {"bond_modulus": 1e6}, step=0.1, max_iterations=8, surface=False)
     assert "surface" not in roles and plain.params == plain.lm_params and plain.surface is None
+    # A plane whose point's own members fit worse than the LM's best point's (by more than
+    # 2 sqrt(2 dof) in chi^2): its members ran and are counted, and the answer is the LM's.
+    missed, _, roles = _chaotic_problem(tmp_path, monkeypatch, 0, surface_offset=3.0)
+    fit = draw_fit.fit_lm(missed, {"bond_modulus": 1e6}, step=0.1, max_iterations=8)
+    assert roles[-1] == "surface" and fit.simulations == len(missed.seeds) * len(roles)
+    assert not fit.surface["used"] and "fit the data worse" in fit.surface["why"]
+    assert fit.surface["chi2"] > fit.chi2 + 2 * math.sqrt(2 * fit.dof) and fit.params == fit.lm_params
+    assert fit.params == plain.params and fit.stderr == plain.stderr  # the LM's answer and its secant's error
 
 
 def test_central_differences_are_cut_at_the_bounds(tmp_path, monkeypatch):
