@@ -54,6 +54,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+import warnings
 from pathlib import Path
 from typing import Callable, Optional, Sequence, Union
 
@@ -195,9 +196,32 @@ class Evaluator:
         return float(np.mean(shares)) if shares else math.nan
 
 
-def _chi2(vectors: np.ndarray, reference: np.ndarray, sigma: np.ndarray) -> np.ndarray:
-    """chi^2 [P] of the seeds' mean at each point; inf where a number is missing."""
-    mean = np.nanmean(vectors, axis=1) if vectors.shape[1] > 1 else vectors[:, 0]
+def _nanmean(values: np.ndarray, axis: int) -> np.ndarray:
+    """np.nanmean, NaN without a warning where every value is missing."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmean(values, axis=axis)
+
+
+def _sigma_given(sigma: np.ndarray, seed_var: np.ndarray, per_seed: np.ndarray) -> np.ndarray:
+    """The weights' sigma [..., K] of a mean over the seeds of ``per_seed``
+    [..., S, K] that give each number: sigma^2 + s^2 (1 / S' - 1 / S), s^2
+    ``seed_var`` [K] (one member's variance between seeds), S' the seeds
+    that gave it. A member that stopped early (a draw that jammed) leaves
+    its point's mean to fewer seeds, which scatters more: weighed as if all
+    S had given it, that point's chaos would look like a better fit."""
+    S = per_seed.shape[-2]
+    given = np.maximum(np.sum(np.isfinite(per_seed), axis=-2), 1)
+    return np.sqrt(sigma**2 + seed_var * (1.0 / given - 1.0 / S))
+
+
+def _chi2(vectors: np.ndarray, reference: np.ndarray, sigma: np.ndarray,
+          seed_var: Optional[np.ndarray] = None) -> np.ndarray:
+    """chi^2 [P] of the seeds' mean at each point (sigma widened where seeds are
+    missing, :func:`_sigma_given`, given ``seed_var``); inf where no seed gives a number."""
+    mean = _nanmean(vectors, axis=1) if vectors.shape[1] > 1 else vectors[:, 0]
+    if seed_var is not None:
+        sigma = _sigma_given(sigma, seed_var, vectors)
     r = (mean - reference) / sigma
     return np.where(np.all(np.isfinite(r), axis=1), np.sum(r**2, axis=1), np.inf)
 
@@ -318,11 +342,12 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
                                                 "raise --max-draws)")
                 # The scatter between seeds, pooled over the start and its steps: (1 + n)(S - 1) degrees of freedom.
                 state["sigma"] = objectives.scatter_sigma(problem.targets, vecs, S)
+                state["seed_var"] = np.diag(objectives.seed_covariance(vecs))
             # Common random numbers: each seed's difference, then their mean.
             ahead, behind = (vecs[1:n + 1], vecs[n + 1:]) if central else (vecs[1:], vecs[:1])
             entry["J"] = np.nanmean(ahead - behind, axis=1).T / h[None, :] / state["sigma"][:, None]
-        entry["centre"] = np.nanmean(entry["vecs"][0], axis=0)
-        r = (entry["centre"] - ref) / state["sigma"]
+        entry["centre"] = _nanmean(entry["vecs"][0], axis=0)
+        r = (entry["centre"] - ref) / _sigma_given(state["sigma"], state["seed_var"], entry["vecs"][0])
         return r, entry["J"]
 
     f64 = jax.ShapeDtypeStruct
@@ -372,9 +397,8 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
                 u_rs = np.array([p.internal(p.external(x)) for p, x in zip(pars, u_rs)])
                 cache[key] = dict(u=u_rs, vecs=ev.run([("surface", u_rs)]), J=None, points=[u_rs])
             v_rs = cache[key]["vecs"][0]
-            with np.errstate(all="ignore"):
-                mean_rs = np.nanmean(v_rs, axis=0) if S > 1 else v_rs[0]  # as the LM's centres: a seed may be missing
-            chi2_rs = float(np.sum(((mean_rs - ref) / sigma) ** 2))
+            mean_rs = _nanmean(v_rs, axis=0) if S > 1 else v_rs[0]  # as the LM's centres: a seed may be missing
+            chi2_rs = float(_chi2(v_rs[None], ref, sigma, state["seed_var"])[0])
             worse = chi2 + SURFACE_WORSE * math.sqrt(2.0 * max(dof, 1))
             told.update(params={p.name: p.external(x) for p, x in zip(pars, cache[key]["u"])},
                         chi2=chi2_rs if math.isfinite(chi2_rs) else None)
@@ -509,7 +533,7 @@ def sweep(problem: Problem, points: int = 5, *, on_progress=None) -> DrawFit:
         raise CalibrationInputError(f"no grid point gives {_missing(vecs, problem.targets)} (for a relative "
                                     "target: the column must reach the top; raise --max-draws)")
     sigma = objectives.scatter_sigma(problem.targets, vecs[finite], S)
-    chi2 = _chi2(vecs, ref, sigma)
+    chi2 = _chi2(vecs, ref, sigma, np.diag(objectives.seed_covariance(vecs[finite])))
     best = int(np.argmin(chi2))
     grid_chi2 = chi2.reshape([points] * n)
     stderr_u = np.zeros(n)

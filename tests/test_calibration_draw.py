@@ -461,6 +461,20 @@ def test_a_rejected_step_costs_the_seeds_members_alone(tmp_path, monkeypatch):
     assert fit.params == fit.lm_params and fit.record()["surface"] == fit.surface
 
 
+def test_a_mean_over_fewer_seeds_is_weighed_by_its_larger_scatter():
+    """A member that stopped early leaves its point's mean to the other seeds: that number's sigma
+    grows to sqrt(sigma^2 + s^2 (1/S' - 1/S)), so a point resting on one seed's chaos does not look
+    like a better fit than one all S seeds agree on."""
+    sigma, seed_var = np.array([1.0, 2.0]), np.array([4.0, 16.0])  # S = 4: s^2 / 4 = 1 and 4 of sigma^2
+    per_seed = np.array([[[1.0, 2.0], [np.nan, 3.0], [np.nan, 1.0], [np.nan, 2.0]]])  # [P=1, S=4, K=2]
+    np.testing.assert_allclose(draw_fit._sigma_given(sigma, seed_var, per_seed[0]),
+                               [math.sqrt(1 + 4 * (1 - 1 / 4)), 2.0])
+    chi2 = draw_fit._chi2(per_seed, np.zeros(2), sigma, seed_var)
+    assert chi2[0] == pytest.approx(1.0 / 4.0 + 1.0)  # (1 / 2)^2 + (2 / 2)^2
+    assert draw_fit._chi2(per_seed, np.zeros(2), sigma)[0] == pytest.approx(1.0 + 1.0)  # weighed as four seeds
+    assert draw_fit._chi2(np.full((1, 4, 2), np.nan), np.zeros(2), sigma, seed_var)[0] == np.inf
+
+
 def test_a_plane_through_the_points_is_found_and_refused_where_it_cannot_be():
     rng = np.random.default_rng(3)
     points = rng.uniform(-1, 1, (12, 2))
