@@ -42,6 +42,7 @@ import numpy as np
 
 from calibrate_draw import _pairs  # benchmarks/calibrate_draw.py: the script runs from this folder
 from calibration import draw_calibration
+from calibration.errors import CalibrationInputError
 from jaxdraw.draw import scenes
 
 
@@ -130,10 +131,15 @@ def main():
             data_seeds = [1000 * r + s for s in seeds]
             fit_seeds = [1000 * r + 500 + s for s in seeds] if args.new_fit_seeds else list(seeds)
             t0 = time.perf_counter()
-            result, problem = draw_calibration.calibrate(
-                scene, fit, "twin:" + args.truth, Path(args.folder), method=method, start=_pairs(args.start),
-                step=args.step, central=args.central, iterations=args.iterations, points=points or 5,
-                surface=args.surface, twin_seeds=data_seeds, seeds=fit_seeds, **common)
+            try:
+                result, problem = draw_calibration.calibrate(
+                    scene, fit, "twin:" + args.truth, Path(args.folder), method=method, start=_pairs(args.start),
+                    step=args.step, central=args.central, iterations=args.iterations, points=points or 5,
+                    surface=args.surface, twin_seeds=data_seeds, seeds=fit_seeds, **common)
+            except CalibrationInputError as err:  # a start whose members cannot give every number, say
+                out.setdefault("failed", []).append(dict(method=label, realisation=r, error=str(err)))
+                print(json.dumps(out["failed"][-1]), flush=True)
+                continue
             rec = result.record()
             err, stated = _errors(rec, problem, truth)
             row = dict(method=label, realisation=r, data_seeds=data_seeds, fit_seeds=fit_seeds,
