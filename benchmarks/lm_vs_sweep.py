@@ -147,14 +147,15 @@ def main():
                        iterations=rec["iterations"], status=rec["status"], chi2=rec["chi2"], dof=rec["dof"],
                        seconds=time.perf_counter() - t0,
                        load=os.getloadavg())
+            if rec.get("lm_params") is not None:
+                row["surface"] = rec["surface"]
             out["rows"].append(row)
             print(json.dumps(row), flush=True)
-            if rec.get("lm_params") is not None and method == "lm":
+            if rec.get("lm_params") is not None:
                 best_err, _ = _errors(rec, problem, truth, "lm_params")
                 # its own stated error is not kept: the fit states the answer's
                 out["rows"].append(dict(row, method=label + " best point", params=rec["lm_params"], error=best_err,
-                                        stated={n: math.nan for n in fit}, surface=rec["surface"]))
-                row["surface"] = rec["surface"]
+                                        stated={n: math.nan for n in fit}))
     out["summary"] = summarise(out["rows"], fit)
     out["load_after"] = os.getloadavg()
     print(table(out["summary"], fit))

@@ -310,6 +310,14 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
     lo = np.array([p.internal(p.low) for p in pars])
     hi = np.array([p.internal(p.high) for p in pars])
 
+    def onto_bounds(u):
+        return np.array([p.internal(p.external(x)) for p, x in zip(pars, u)])
+
+    def residuals(per_seed):
+        """(the seeds' mean [K], its residuals [K]) of one point's members [S, K]."""
+        mean = _nanmean(per_seed, axis=0)
+        return mean, (mean - ref) / _sigma_given(state["sigma"], state["seed_var"], per_seed)
+
     def host(u, jacobian=True):
         """(r, J) at u; J only where asked: the LM asks for the residuals alone
         at a step it tries, and for their Jacobian (the steps' members) only
@@ -318,7 +326,7 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
         u = np.asarray(u, float)
         key = tuple(np.round(u, 12))
         if key not in cache:
-            u = np.array([p.internal(p.external(x)) for p, x in zip(pars, u)])  # onto the bounds
+            u = onto_bounds(u)
             cache[key] = dict(u=u, vecs=ev.run([("centre", u)]), J=None, points=[u])
         entry = cache[key]
         u = entry["u"]
@@ -346,8 +354,7 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
             # Common random numbers: each seed's difference, then their mean.
             ahead, behind = (vecs[1:n + 1], vecs[n + 1:]) if central else (vecs[1:], vecs[:1])
             entry["J"] = np.nanmean(ahead - behind, axis=1).T / h[None, :] / state["sigma"][:, None]
-        entry["centre"] = _nanmean(entry["vecs"][0], axis=0)
-        r = (entry["centre"] - ref) / _sigma_given(state["sigma"], state["seed_var"], entry["vecs"][0])
+        entry["centre"], r = residuals(entry["vecs"][0])
         return r, entry["J"]
 
     f64 = jax.ShapeDtypeStruct
@@ -381,9 +388,8 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
     slope, misfit, told = J, chi2, None
     if surface:
         at = np.concatenate([np.asarray(v["points"]) for v in cache.values()])
-        means = np.nanmean(every, axis=1) if S > 1 else every[:, 0]
-        floor = np.concatenate([np.full(t.value.size, t.floor) for t in problem.targets])
-        point_sd = np.sqrt(np.diag(objectives.seed_covariance(every)) / S + floor**2)
+        means = _nanmean(every, axis=1)
+        point_sd = np.sqrt(np.diag(objectives.seed_covariance(every)) / S + objectives.floors(problem.targets)**2)
         finite = np.isfinite(every)
         noise_dof = float(np.min(np.sum(np.maximum(np.sum(finite, axis=1) - 1, 0), axis=0)))
         rs = response_surface(at, means, point_sd, u, np.array([step * p.width() for p in pars]), noise_dof)
@@ -393,12 +399,10 @@ def fit_lm(problem: Problem, start: dict, *, step: float = 0.1, max_iterations: 
             u_rs = surface_point(rs["intercept"], rs["slope"], ref, sigma, u, lo, hi)
             key = tuple(np.round(u_rs, 12))
             if key not in cache:
-                # Onto the bounds as the LM's points are; the seeds' members there.
-                u_rs = np.array([p.internal(p.external(x)) for p, x in zip(pars, u_rs)])
+                u_rs = onto_bounds(u_rs)  # as the LM's points are; the seeds' members there
                 cache[key] = dict(u=u_rs, vecs=ev.run([("surface", u_rs)]), J=None, points=[u_rs])
-            v_rs = cache[key]["vecs"][0]
-            mean_rs = _nanmean(v_rs, axis=0) if S > 1 else v_rs[0]  # as the LM's centres: a seed may be missing
-            chi2_rs = float(_chi2(v_rs[None], ref, sigma, state["seed_var"])[0])
+            mean_rs, r_rs = residuals(cache[key]["vecs"][0])  # as the LM's centres: a seed may be missing
+            chi2_rs = float(np.sum(r_rs**2)) if np.all(np.isfinite(r_rs)) else math.inf
             worse = chi2 + SURFACE_WORSE * math.sqrt(2.0 * max(dof, 1))
             told.update(params={p.name: p.external(x) for p, x in zip(pars, cache[key]["u"])},
                         chi2=chi2_rs if math.isfinite(chi2_rs) else None)

@@ -340,6 +340,11 @@ def correlation(covariance: np.ndarray) -> np.ndarray:
     return corr
 
 
+def floors(targets: Sequence[Target]) -> np.ndarray:
+    """[K] each number's resolution floor (``Target.floor``), in the targets' order."""
+    return np.concatenate([np.full(t.value.size, t.floor) for t in targets])
+
+
 def scatter_covariance(targets: Sequence[Target], per_seed: np.ndarray, seeds: int,
                        pooled: Optional[np.ndarray] = None) -> np.ndarray:
     """The covariance [K, K] of the errors of the least squares: of the mean over
@@ -361,7 +366,7 @@ def scatter_covariance(targets: Sequence[Target], per_seed: np.ndarray, seeds: i
     C = corr * np.outer(sd, sd)
     ref = np.concatenate([t.sigma for t in targets])
     made = np.concatenate([np.full(t.value.size, t.correlated) for t in targets])
-    floor = np.concatenate([np.full(t.value.size, t.floor) for t in targets])
+    floor = floors(targets)
     reference = np.where(np.outer(made, made), corr, np.eye(ref.size)) * np.outer(ref, ref)
     return C / seeds + reference + np.diag(floor**2)
 
