@@ -65,8 +65,8 @@ Members already in DIR are not rerun (docs/ensemble.md).
 
     calibrate draw [--scene quick|paper] [--setup FILE.json] --fit NAME[,NAME...]
               --against paper|FILE.csv|twin:NAME=VALUE[,...] [--method lm|sweep|gradient]
-              [--seeds 0,1] [--max-draws N] [--bounds NAME=LOW:HIGH ...] [--start NAME=V,...]
-              [--targets KIND,...] [--points N] [--iterations N] [--step FRACTION] [--central]
+              [--seeds 0,1] [--max-draws N] [--min-draw-mass KG] [--bounds NAME=LOW:HIGH ...]
+              [--start NAME=V,...] [--targets KIND,...] [--points N] [--iterations N] [--step FRACTION] [--central]
               [--no-surface] [--workers N | --scheduler ADDRESS] --out DIR [--json]
 
 It writes DIR/fit.json, history.csv, report.md, fit.png, surface.png, and
@@ -83,6 +83,7 @@ of the package besides the readers `calibration.results` and
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 from pathlib import Path
@@ -345,6 +346,10 @@ def _draw_parser(commands) -> None:
     p.add_argument("--seeds", type=_parse_seeds, default=(0, 1), metavar="S1,S2,...",
                    help="the seeds of every parameter point (default 0,1; at least two: their scatter weighs the fit)")
     p.add_argument("--max-draws", type=_positive_int, metavar="N", help="every member's max_draws")
+    p.add_argument("--min-draw-mass", type=_number("--min-draw-mass", 0.0, strict=False), metavar="KG",
+                   help="a member ends after a draw that flowed less than KG (default 0: every member runs all "
+                        "its draws, where the scene's own rule would end a jammed one early and leave its "
+                        "later targets to the other seeds; a --setup file's min_draw_mass is kept)")
     p.add_argument("--bounds", action="append", default=[], metavar="NAME=LOW:HIGH", help="a parameter's bounds")
     p.add_argument("--start", metavar="NAME=V,...", help="the LM's start (default: the scene's values)")
     p.add_argument("--targets", metavar="KIND,...",
@@ -390,8 +395,14 @@ def _draw(args) -> int:
         files.refuse_foreign(out, DRAW_FILES, "a draw calibration's")
         files.check_writable(out)
         scene = scenes.setup(args.scene)
+        min_draw_mass = draw_calibration.EVERY_DRAW if args.min_draw_mass is None else args.min_draw_mass
         if args.setup:
             scene = draw_calibration.setup_from_json(args.setup, scene)
+            if "min_draw_mass" in json.loads(Path(args.setup).read_text()):
+                if args.min_draw_mass is not None:
+                    raise CalibrationInputError(f"min_draw_mass is set in {args.setup} and by --min-draw-mass: "
+                                                "give it in one place")
+                min_draw_mass = None  # the setup file's own
         bounds = dict(draw_params.parse_bounds(b) for b in args.bounds)
         start = _pairs(args.start, "--start") if args.start else None
         targets = [t.strip() for t in args.targets.split(",")] if args.targets else None
@@ -400,7 +411,8 @@ def _draw(args) -> int:
             scene, [n.strip() for n in args.fit_names.split(",") if n.strip()], args.against, out, method=args.method,
             seeds=args.seeds, max_draws=args.max_draws, bounds=bounds, start=start, targets=targets,
             workers=args.workers, scheduler=args.scheduler, points=args.points, step=args.step,
-            iterations=args.iterations, central=args.central, surface=args.surface, on_progress=_print_progress)
+            iterations=args.iterations, central=args.central, surface=args.surface, min_draw_mass=min_draw_mass,
+            on_progress=_print_progress)
     except (CalibrationInputError, ValueError, OSError, ImportError) as err:
         return _error(str(err))
     except KeyboardInterrupt:

@@ -14,6 +14,7 @@ import contextlib
 import dataclasses
 import json
 import math
+import operator
 from pathlib import Path
 from typing import Optional, Sequence, Union
 
@@ -23,12 +24,20 @@ from jaxdraw.draw import scenes
 from jaxdraw.draw.geometry import ModelOutline
 from jaxdraw.draw.scenes import DrawSetup
 
-__all__ = ["MEMBERS", "TWIN_SEED_OFFSET", "METHODS", "parse_twin", "setup_from_json", "calibrate"]
+__all__ = ["MEMBERS", "TWIN_SEED_OFFSET", "METHODS", "EVERY_DRAW", "parse_twin", "setup_from_json",
+           "member_changes", "calibrate"]
 
 MEMBERS = "members"
 # The twin's data run with seeds this far from the fit's: data and model share no packing.
 TWIN_SEED_OFFSET = 1000
 METHODS = ("lm", "sweep", "gradient")
+# A calibration's members run every draw by default: min_draw_mass = 0 turns
+# off the draw's end rule (a draw that flowed less ends the member). A member
+# that ends early gives no numbers for the draws after it, and its point's
+# mean is then the other seeds' alone (measured on the quick scene against
+# the paper's tables, docs/calibrate_draw.md: the LM's best point had rested
+# on one seed of two).
+EVERY_DRAW = 0.0
 
 
 def parse_twin(text: str) -> dict:
@@ -75,6 +84,29 @@ def setup_from_json(path, base: DrawSetup) -> DrawSetup:
         raise CalibrationInputError(f"{path}: {err}") from None
 
 
+def member_changes(max_draws: Optional[int] = None, min_draw_mass: Optional[float] = EVERY_DRAW) -> dict:
+    """The changes every member of a calibration takes: {'max_draws': N} where
+    given, and {'min_draw_mass': kg} unless it is None (the scene's own end
+    rule). Refuses in words a count below 1 or a mass that is negative or not
+    a number."""
+    changes = {}
+    if max_draws is not None:
+        try:
+            count = None if isinstance(max_draws, bool) else operator.index(max_draws)
+        except TypeError:
+            count = None
+        if count is None or count < 1:
+            raise CalibrationInputError(f"max_draws must be a whole number of draws, 1 or more; got {max_draws!r}")
+        changes["max_draws"] = count
+    if min_draw_mass is not None:
+        ok = isinstance(min_draw_mass, (int, float)) and not isinstance(min_draw_mass, bool)
+        if not ok or not math.isfinite(min_draw_mass) or min_draw_mass < 0:
+            raise CalibrationInputError(f"min_draw_mass must be a mass of 0 kg or more (0: every member runs all "
+                                        f"its draws), or None for the scene's own; got {min_draw_mass!r}")
+        changes["min_draw_mass"] = float(min_draw_mass)
+    return changes
+
+
 def _twin(truth: dict, base: DrawSetup, changes: dict, seeds: Sequence[int], out: Path, runner: dict,
           on_progress, kinds: Sequence[str]) -> list:
     """The twin's targets, made by the DEM at ``truth`` with the data's own ``seeds``."""
@@ -94,14 +126,17 @@ def calibrate(scene: Union[str, DrawSetup], fit: Sequence[str], against: str, ou
               bounds: Optional[dict] = None, start: Optional[dict] = None, targets: Optional[Sequence[str]] = None,
               workers: Optional[int] = None, scheduler=None, points: int = 5, step: float = 0.1,
               iterations: int = 8, central: bool = False, surface: bool = True,
-              twin_seeds: Optional[Sequence[int]] = None, on_progress=None):
+              twin_seeds: Optional[Sequence[int]] = None, min_draw_mass: Optional[float] = EVERY_DRAW,
+              on_progress=None):
     """Fit ``fit`` (names) of ``scene`` to ``against``; returns (DrawFit, Problem).
 
     twin_seeds: the seeds of a twin's data (default each fit seed +
     :data:`TWIN_SEED_OFFSET`); other seeds give another realisation of the
     same data, as a benchmark of a method's precision needs.
 
-    max_draws: every member's (the twin's too); start: {name: value} of the
+    max_draws: every member's (the twin's too); min_draw_mass: every
+    member's end rule [kg] (:func:`member_changes`; default 0, every member
+    runs all its draws; None keeps the scene's own); start: {name: value} of the
     LM's start (default the scene's values, onto the bounds); targets: the
     paper's kinds (default relative_height and boundary; see
     :func:`calibration.draw_objectives.paper_targets`), or a twin's
@@ -112,19 +147,20 @@ def calibrate(scene: Union[str, DrawSetup], fit: Sequence[str], against: str, ou
     point the method asks for) runs on one pool of ``workers`` processes
     (default one per core), started once.
     """
+    changes = member_changes(max_draws, min_draw_mass)
     if scheduler is not None:
         runner, pool = dict(scheduler=scheduler, workers=workers), contextlib.nullcontext()
     else:
         pool = executors.LocalPool(executors.cores() if workers is None else workers)
         runner = dict(pool=pool)
     with pool:
-        return _calibrate(scene, fit, against, out, runner, method=method, seeds=seeds, max_draws=max_draws,
+        return _calibrate(scene, fit, against, out, runner, method=method, seeds=seeds, changes=changes,
                           bounds=bounds, start=start, targets=targets, points=points, step=step,
                           iterations=iterations, central=central, surface=surface, twin_seeds=twin_seeds,
                           on_progress=on_progress)
 
 
-def _calibrate(scene, fit, against, out, runner: dict, *, method, seeds, max_draws, bounds, start, targets,
+def _calibrate(scene, fit, against, out, runner: dict, *, method, seeds, changes, bounds, start, targets,
                points, step, iterations, central, surface, twin_seeds, on_progress):
     if method not in METHODS:
         raise CalibrationInputError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
@@ -138,7 +174,6 @@ def _calibrate(scene, fit, against, out, runner: dict, *, method, seeds, max_dra
         base = scenes.setup(scene)
     else:
         base = scene
-    changes = {} if max_draws is None else {"max_draws": int(max_draws)}
     params = draw_params.parameters(list(fit), base, bounds)
     members = Path(out) / MEMBERS
     if against == "paper":

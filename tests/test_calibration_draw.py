@@ -386,6 +386,48 @@ def test_cli_errors_name_the_problem(tmp_path, capsys):
         assert words in capsys.readouterr().err
 
 
+def test_members_run_every_draw_unless_told_otherwise():
+    every = draw_calibration.EVERY_DRAW
+    assert every == 0.0
+    assert draw_calibration.member_changes() == {"min_draw_mass": 0.0}
+    assert draw_calibration.member_changes(np.int64(3), None) == {"max_draws": 3}
+    assert draw_calibration.member_changes(2, 1.5) == {"max_draws": 2, "min_draw_mass": 1.5}
+    for bad, words in (((0, every), "max_draws"), ((2.5, every), "max_draws"), ((True, every), "max_draws"),
+                       ((None, -1.0), "0 kg or more"), ((None, math.nan), "0 kg or more"), ((None, "1"), "0 kg")):
+        with pytest.raises(CalibrationInputError, match=words):
+            draw_calibration.member_changes(*bad)
+    # Every member of a fit takes the changes: a member of quick ends after no draw by flow.
+    quick = scenes.quick_setup()
+    assert quick.min_draw_mass > 0 and quick.replace(**draw_calibration.member_changes()).min_draw_mass == 0.0
+
+
+def test_cli_passes_the_end_rule_a_user_chose(tmp_path, capsys, monkeypatch):
+    """--min-draw-mass reaches calibrate(); a --setup file's min_draw_mass is kept (None); both refused."""
+    from calibration import cli
+
+    seen = []
+
+    def fake(scene, fit, against, out, **kwargs):
+        seen.append((scene.min_draw_mass, kwargs["min_draw_mass"]))
+        raise CalibrationInputError("stand-in")
+
+    monkeypatch.setattr(draw_calibration, "calibrate", fake)
+    setup = tmp_path / "setup.json"
+    setup.write_text(json.dumps({"min_draw_mass": 2.0}))
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"max_draws": 3}))
+    base = ["draw", "--fit", "friction", "--against", "paper", "--out", str(tmp_path / "o")]
+    quick = scenes.quick_setup().min_draw_mass
+    for extra, expected in (([], (quick, 0.0)), (["--min-draw-mass", "0.5"], (quick, 0.5)),
+                            (["--setup", str(setup)], (2.0, None)), (["--setup", str(other)], (quick, 0.0))):
+        assert cli.main(base + extra) == 2 and "stand-in" in capsys.readouterr().err
+        assert seen.pop() == expected
+    assert cli.main(base + ["--setup", str(setup), "--min-draw-mass", "1"]) == 2
+    assert "give it in one place" in capsys.readouterr().err and not seen
+    assert cli.main(base + ["--min-draw-mass", "-1"]) == 2
+    assert "--min-draw-mass must be a number >= 0" in capsys.readouterr().err and not seen
+
+
 def test_a_relative_boundary_is_reported_over_the_model_s_height():
     from calibration import draw_report
 
