@@ -27,10 +27,17 @@ alike). Times are wall and process CPU time per step, median and min-max.
 XLA's cost analysis of the compiled step gives the floating-point
 operations and bytes accessed per step, per disk.
 
+``--trace STEPS`` instead runs the run's own loop (``advance_steps``, rebuilds
+included) for STEPS steps under JAX's profiler and lists the compiled
+program's operations (XLA's fusions, gathers, scatters, sorts and library
+calls, as its CPU runtime executes them) by their time per step, from the
+profiler's Perfetto trace: where the time goes without taking parts out.
+
 Usage::
 
     python benchmarks/profile_step.py [--precision float32] [--settle 20000]
                                       [--repeats 7] [--inner 20] [--width-scale 1] [--json FILE]
+    python benchmarks/profile_step.py --trace 200 [--settle 6000] [--width-scale 1] [--json FILE]
 
 It prints a Markdown table; ``--json`` writes every number.
 """
@@ -342,6 +349,70 @@ def profile(precision: str, settle_steps: int, repeats: int, inner: int, width_s
     return out
 
 
+def kind_of(name: str) -> str:
+    """The kind of a compiled operation, from the name XLA gives it."""
+    for kind in ("scatter", "gather", "sort", "ynn", "reduce-window", "reduce"):
+        if kind in name:
+            return kind
+    return "while/cond" if name.startswith(("while", "cond")) else "loop fusion"
+
+
+def trace(precision: str, settle_steps: int, steps: int, width_scale: float = 1.0, top: int = 25) -> dict:
+    """The run's loop for ``steps`` steps under JAX's profiler: each compiled
+    operation's time per step [s] (module docstring). Operations run about
+    once per step are the step's; those run once per rebuild, the rebuild's."""
+    import collections
+    import gzip
+
+    import jax
+
+    from jaxdraw.engine.rollout import advance_steps
+
+    sim = load(precision, box2d.DEFAULT_STEPS, width_scale)
+    model, state, _ = settle(sim.model, sim.params, sim.state, settle_steps)
+    run = jax.jit(lambda p, s: advance_steps(model, p, s, steps))
+    jax.block_until_ready(run(sim.params, state))  # compile outside the trace
+    with tempfile.TemporaryDirectory() as folder:
+        t0 = time.perf_counter()
+        with jax.profiler.trace(folder, create_perfetto_trace=True):
+            out = jax.block_until_ready(run(sim.params, state))
+        wall = time.perf_counter() - t0
+        files = sorted(Path(folder).rglob("perfetto_trace.json.gz"))
+        if not files:
+            raise RuntimeError(f"the profiler wrote no Perfetto trace under {folder}")
+        events = json.loads(gzip.open(files[0]).read())
+    events = events["traceEvents"] if isinstance(events, dict) else events
+    total, calls = collections.Counter(), collections.Counter()
+    for e in events:
+        name = e.get("name", "")
+        if e.get("ph") == "X" and not name.startswith(("$", "ThunkExecutor", "end:")):
+            total[name] += e.get("dur", 0) * 1e-6
+            calls[name] += 1
+    ops = [dict(name=k, kind=kind_of(k), calls=calls[k], seconds_per_step=v / steps) for k, v in total.most_common()]
+    kinds = collections.Counter()
+    for op in ops:
+        if op["kind"] != "while/cond":  # the loops' own spans hold the operations inside them
+            kinds[(op["kind"], "step" if op["calls"] >= steps else "rebuild")] += op["seconds_per_step"]
+    return dict(precision=precision, width_scale=width_scale, particles=model.n, settle_steps=settle_steps, steps=steps,
+                rebuilds=int(out.lists.rebuilds) - int(state.lists.rebuilds), wall_seconds_per_step=wall / steps,
+                kinds=[dict(kind=k, per=per, seconds_per_step=v) for (k, per), v in kinds.most_common()],
+                ops=ops[:top], machine=host.describe(), source=host.git_source())
+
+
+def trace_report(r: dict) -> str:
+    lines = [f"box2d peer scene, {r['particles']} disks, {r['precision']}; the run's loop traced for {r['steps']} "
+             f"steps after {r['settle_steps']} ({r['rebuilds']} rebuilds in them); "
+             f"{r['wall_seconds_per_step'] * 1e3:.3f} ms per step (wall) under the profiler",
+             "", "| kind | run | us per step |", "|---|---|---:|"]
+    lines += [f"| {k['kind']} | once per {k['per']} | {k['seconds_per_step'] * 1e6:.1f} |" for k in r["kinds"]]
+    lines += ["", "| operation | kind | calls | us per step |", "|---|---|---:|---:|"]
+    lines += [f"| {o['name']} | {o['kind']} | {o['calls']} | {o['seconds_per_step'] * 1e6:.1f} |" for o in r["ops"]]
+    m = r["machine"]
+    lines.append(f"\nload average {', '.join(f'{x:.2f}' for x in m['load_average'])}; {m['cpu_model']}; "
+                 f"jax {m['jax']}; source {r['source']}")
+    return "\n".join(lines)
+
+
 def breakdown(r: dict) -> list[tuple]:
     """(part, of, ms, min-max ms, CPU ms, share) rows: the step's parts as
     differences of variants, the rebuild's timed alone."""
@@ -425,10 +496,16 @@ def main(argv=None) -> int:
     ap.add_argument("--inner", type=int, default=20, help="calls of a part inside one timed call")
     ap.add_argument("--width-scale", type=float, default=1.0,
                     help="the scene this many times as wide (box2d.py --scales: 4 gives ~30k disks, 16 ~120k)")
+    ap.add_argument("--trace", type=int, metavar="STEPS",
+                    help="instead: each compiled operation's time per step over STEPS steps of the run's loop")
     ap.add_argument("--json", type=Path, help="write every number here")
     args = ap.parse_args(argv)
-    r = profile(args.precision, args.settle, args.repeats, args.inner, args.width_scale)
-    print(report(r))
+    if args.trace:
+        r = trace(args.precision, args.settle, args.trace, args.width_scale)
+        print(trace_report(r))
+    else:
+        r = profile(args.precision, args.settle, args.repeats, args.inner, args.width_scale)
+        print(report(r))
     if args.json:
         args.json.write_text(json.dumps(r, indent=2))
     return 0

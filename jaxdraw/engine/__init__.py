@@ -4,6 +4,7 @@ Modules, one physical idea each: ``materials`` (material tables, series
 stiffness), ``contact`` (the contact law), ``integrate`` (leapfrog, damping,
 critical time step), ``walls``, ``neighbors`` (cell and Verlet lists),
 ``bonds`` (parallel bonds), ``sinks``, ``particles`` (disk mass and inertia),
+``vec2`` (planar dot products written out),
 ``state`` (the pytrees a step carries), ``scene`` and ``scenefile`` (what a
 scene is, and its TOML reader), ``packing`` (random disks), ``viscous``
 (mass-proportional damping of a step).

@@ -21,6 +21,7 @@ from jaxdraw.engine import neighbors as nb
 from jaxdraw.engine.contact import safe_sqrt
 from jaxdraw.engine.model import Model
 from jaxdraw.engine.state import ContactList, State
+from jaxdraw.engine.vec2 import norm2
 from jaxdraw.engine.walls import listed_wall_gaps, wall_positions
 
 
@@ -72,7 +73,7 @@ def needs_rebuild(model: Model, state: State):
     """True when a disk may have come within reach of one not in its list."""
     lists = state.lists
     delta = state.position - lists.reference_position
-    moved = safe_sqrt(jnp.max(jnp.where(state.alive, jnp.sum(delta * delta, axis=-1), 0)))
+    moved = safe_sqrt(jnp.max(jnp.where(state.alive, norm2(delta), 0)))
     need = lists.rebuild | (2 * moved > model.skin)
     if model.walls is not None and model.max_wall_speed > 0:
         need = need | (moved + model.max_wall_speed * (state.time - lists.reference_time) > model.skin)

@@ -44,6 +44,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxdraw.engine.pairs import close_pairs  # noqa: F401  (host side; re-exported)
+from jaxdraw.engine.vec2 import norm2
 
 
 class Overflow(enum.IntFlag):
@@ -253,7 +254,7 @@ def particle_pairs(position, radius, alive, grid: Grid, skin: float, capacity: i
     safe = jnp.minimum(candidates, n - 1)
     delta = position[safe] - position[:, None, :]
     cutoff = radius[:, None] + radius[safe] + skin
-    mask = (candidates < n) & alive[:, None] & (jnp.sum(delta * delta, axis=-1) < cutoff * cutoff)
+    mask = (candidates < n) & alive[:, None] & (norm2(delta) < cutoff * cutoff)
     owners = jnp.broadcast_to(owner, mask.shape)
     low, high = jnp.minimum(owners, candidates), jnp.maximum(owners, candidates)
     mask, low, high = mask.reshape(-1), low.reshape(-1), high.reshape(-1)
@@ -293,7 +294,7 @@ def _large_pairs(position, radius, alive, grid: Grid, skin: float, members, cell
     cutoff = radius[slots][:, None] + radius[safe] + skin
     mine = slots[:, None]
     mask = ((candidates < n) & (candidates != mine) & (~is_large[safe] | (candidates > mine))
-            & alive[slots][:, None] & (jnp.sum(delta * delta, axis=-1) < cutoff * cutoff))
+            & alive[slots][:, None] & (norm2(delta) < cutoff * cutoff))
     low, high = jnp.minimum(mine, candidates), jnp.maximum(mine, candidates)
     return mask.reshape(-1), low.reshape(-1), high.reshape(-1)
 
@@ -315,7 +316,7 @@ def wall_pairs(position, radius, alive, wall_start, wall_end, skip_start, skin: 
     point, _ = closest_point(position[:, None, :], wall_start[None], wall_end[None], skip_start[None])
     delta = point - position[:, None, :]
     reach = radius[:, None] + skin
-    near = jnp.sum(delta * delta, axis=-1) < reach * reach
+    near = norm2(delta) < reach * reach
     mask = alive[:, None] & (near if keep is None else near | keep)
     owners = jnp.broadcast_to(jnp.arange(n, dtype=jnp.int32)[:, None], (n, w))
     ids = jnp.broadcast_to(jnp.arange(w, dtype=jnp.int32)[None, :], (n, w))

@@ -53,6 +53,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxdraw.engine.state import ContactList, ServoState
+from jaxdraw.engine.vec2 import dot, norm2
 
 
 @jax.tree_util.register_dataclass
@@ -191,9 +192,9 @@ class _Projection(NamedTuple):
 def _project(x, a, b, skip_start) -> _Projection:
     """The module docstring's s and c, with the pieces :func:`wall_gap` reuses."""
     ab = b - a
-    length2 = jnp.sum(ab * ab, axis=-1)
+    length2 = norm2(ab)
     safe_len2 = jnp.where(length2 > 0, length2, 1)
-    raw = jnp.sum((x - a) * ab, axis=-1) / safe_len2
+    raw = dot(x - a, ab) / safe_len2
     s = jnp.clip(raw, 0, 1)
     point = a + s[..., None] * ab
     valid = ~(skip_start & (s <= 0))
