@@ -17,6 +17,9 @@ from calibration.userdata import DataFileError
 from conftest import strict_json, tiny_setup
 from jaxdraw.draw import paper, scenes
 
+# One worker builds this module's module-scoped fixtures (pyproject's --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("calibration_draw")
+
 # --------------------------------------------------------------------------
 # Names, bounds, setups
 
@@ -276,7 +279,7 @@ def twin_run(tmp_path_factory):
     code = cli.main(["draw", "--scene", "quick", "--setup", str(setup), "--fit", NAME,
                      "--against", f"twin:{NAME}={TRUTH:g}", "--start", f"{NAME}={START:g}",
                      "--bounds", f"{NAME}={BOUNDS[0]:g}:{BOUNDS[1]:g}", "--step", str(STEP),
-                     "--iterations", "3", "--workers", "2", "--out", str(out), "--json"])
+                     "--iterations", "3", "--workers", "1", "--out", str(out), "--json"])
     return code, out, s
 
 
@@ -290,7 +293,7 @@ def truth_beats_start(twin_run):
     against 14.9 at the truth, where the Xeon these tests were made on separated them)."""
     _, out, s = twin_run
     fit, _ = draw_calibration.calibrate(s, [NAME], f"twin:{NAME}={TRUTH:g}", out, method="sweep", points=2,
-                                        bounds={NAME: (START, TRUTH)}, workers=2)
+                                        bounds={NAME: (START, TRUTH)}, workers=1)
     at_start, at_truth = fit.grid["chi2"]
     return at_truth < at_start, f"chi^2 {at_start:.3g} at the start, {at_truth:.3g} at the truth"
 
@@ -363,7 +366,7 @@ def test_sweep_on_the_same_members(twin_run, truth_beats_start):
     # The grid's two points are the LM's start and its first step: cached, and counted.
     nearer = START * 10 ** (STEP * 4)
     fit, problem = draw_calibration.calibrate(s, [NAME], f"twin:{NAME}={TRUTH:g}", out, method="sweep", points=2,
-                                              bounds={NAME: (START, nearer)}, workers=2)
+                                              bounds={NAME: (START, nearer)}, workers=1)
     assert sorted(p.name for p in problem_members.iterdir()) == before
     assert fit.method == "sweep" and fit.simulations == 4
     assert fit.params[NAME] == pytest.approx(nearer)  # the point nearer the truth wins

@@ -26,6 +26,9 @@ import calibration  # noqa: F401  (float64)
 import nist_strd as strd
 from calibration import lm
 
+# One worker builds this module's module-scoped fixtures (pyproject's --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("calibration_nist")
+
 BUDGET = lm.LMConfig().max_iterations  # evaluations, for both solvers
 RUNS = [(problem.name, start) for problem in strd.PROBLEMS for start in (1, 2)]
 

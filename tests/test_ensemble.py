@@ -17,6 +17,9 @@ from calibration.ensemble import Member, MemberError
 from conftest import tiny_setup as shared_tiny_setup
 from jaxdraw.draw import scenes
 
+# One worker builds this module's module-scoped fixtures (pyproject's --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("ensemble")
+
 
 def tiny_setup(**changes):
     """The suite's tiny draw, one draw long."""

@@ -323,13 +323,13 @@ def test_the_pair_list_in_chunks_gives_the_same_contacts_and_forces(precision):
     sim = simulate.build(_pile(precision))
     assert sim.model.pair_chunks == model_lib.PAIR_CHUNKS == 1  # one chain unless asked
     runs = {}
-    for k in (1, 3, 4):
+    for k in (1, 3):  # 3 chunks: uneven edges; the forces below take 4
         model = sim.model.replace(pair_chunks=k)
         runs[k] = jax.jit(lambda s, m=model: simulate.advance_steps(m, sim.params, s, 200))(sim.state)
     one = runs[1]
     assert int((one.contacts.j < sim.model.n).sum()) > 150
     tol = dict(float32=2e-6, float64=1e-13)[precision]
-    for k in (3, 4):
+    for k in (3,):
         # The same pairs in the same order, the same history to rounding; positions within rounding
         # of the force sums' order (200 steps of a settled pile, far below the chaos of a flow).
         np.testing.assert_array_equal(np.asarray(runs[k].contacts.i), np.asarray(one.contacts.i))
@@ -345,8 +345,9 @@ def test_the_pair_list_in_chunks_gives_the_same_contacts_and_forces(precision):
 
     start = rebuild_lists(sim.model, sim.state)
     table, mass, _, per_r2 = step_lib.contact_inputs(sim.model, sim.params, start)
-    f1, t1, c1 = interactions.particle_interactions(sim.model.replace(pair_chunks=1), table, start, mass, per_r2)
-    f4, t4, c4 = interactions.particle_interactions(sim.model.replace(pair_chunks=4), table, start, mass, per_r2)
+    forces = {k: jax.jit(lambda s, m=sim.model.replace(pair_chunks=k): interactions.particle_interactions(
+        m, table, s, mass, per_r2))(start) for k in (1, 4)}
+    (f1, t1, c1), (f4, t4, c4) = forces[1], forces[4]
     assert float(np.abs(np.asarray(f1)).max()) > 0
     np.testing.assert_allclose(np.asarray(f4), np.asarray(f1), atol=tol * 10 * float(np.abs(np.asarray(f1)).max()))
     np.testing.assert_allclose(np.asarray(t4), np.asarray(t1), atol=tol * 10 * float(np.abs(np.asarray(t1)).max()))
