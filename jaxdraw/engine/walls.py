@@ -53,7 +53,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxdraw.engine.state import ContactList, ServoState
-from jaxdraw.engine.vec2 import dot, norm2
 
 
 @jax.tree_util.register_dataclass
@@ -192,9 +191,9 @@ class _Projection(NamedTuple):
 def _project(x, a, b, skip_start) -> _Projection:
     """The module docstring's s and c, with the pieces :func:`wall_gap` reuses."""
     ab = b - a
-    length2 = norm2(ab)
+    length2 = jnp.sum(ab * ab, axis=-1)
     safe_len2 = jnp.where(length2 > 0, length2, 1)
-    raw = dot(x - a, ab) / safe_len2
+    raw = jnp.sum((x - a) * ab, axis=-1) / safe_len2
     s = jnp.clip(raw, 0, 1)
     point = a + s[..., None] * ab
     valid = ~(skip_start & (s <= 0))
