@@ -8,8 +8,9 @@ around it and, for an axis of two, costs far more than the arithmetic
 (measured figures in ``benchmarks/README.md``). The written-out form fuses.
 Its value is the reduction's as such (a reduction of two numbers adds them
 to its zero first, which changes neither; ``tests/test_vec2.py``), but
-inside a larger fusion the compiler may join one product and the sum into
-a single rounding (a fused multiply-add). Used where it decides a list (the
+inside a larger fusion the compiler may round it otherwise (most likely by
+joining one product and the sum into a fused multiply-add; not checked in
+the machine code). Used where it decides a list (the
 rebuild check, the searches), that left runs bit for bit the same; in the
 wall projection of every step it did not (on sloped walls the README's
 quick draw took another path), so :mod:`jaxdraw.engine.walls` keeps the
