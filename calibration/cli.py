@@ -83,7 +83,6 @@ of the package besides the readers `calibration.results` and
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -397,8 +396,9 @@ def _draw(args) -> int:
         scene = scenes.setup(args.scene)
         min_draw_mass = draw_calibration.EVERY_DRAW if args.min_draw_mass is None else args.min_draw_mass
         if args.setup:
-            scene = draw_calibration.setup_from_json(args.setup, scene)
-            if "min_draw_mass" in json.loads(Path(args.setup).read_text()):
+            data = draw_calibration.read_setup_file(args.setup)
+            scene = draw_calibration.apply_setup_file(data, scene, args.setup)
+            if "min_draw_mass" in data:
                 if args.min_draw_mass is not None:
                     raise CalibrationInputError(f"min_draw_mass is set in {args.setup} and by --min-draw-mass: "
                                                 "give it in one place")

@@ -25,7 +25,7 @@ from jaxdraw.draw.geometry import ModelOutline
 from jaxdraw.draw.scenes import DrawSetup
 
 __all__ = ["MEMBERS", "TWIN_SEED_OFFSET", "METHODS", "EVERY_DRAW", "parse_twin", "setup_from_json",
-           "member_changes", "calibrate"]
+           "read_setup_file", "apply_setup_file", "member_changes", "calibrate"]
 
 MEMBERS = "members"
 # The twin's data run with seeds this far from the fit's: data and model share no packing.
@@ -61,6 +61,11 @@ def parse_twin(text: str) -> dict:
 def setup_from_json(path, base: DrawSetup) -> DrawSetup:
     """``base`` with the changes of a JSON file: an object of DrawSetup fields (``outline``
     an object of ModelOutline fields that replace those of the base outline) and material numbers by name ('ore.friction')."""
+    return apply_setup_file(read_setup_file(path), base, path)
+
+
+def read_setup_file(path) -> dict:
+    """The JSON object of a setup file, or a CalibrationInputError in words."""
     path = Path(path)
     try:
         data = json.loads(path.read_text())
@@ -68,6 +73,12 @@ def setup_from_json(path, base: DrawSetup) -> DrawSetup:
         raise CalibrationInputError(f"{path}: cannot read a setup file: {err}") from None
     if not isinstance(data, dict):
         raise CalibrationInputError(f"{path}: a setup file holds one JSON object of setup fields")
+    return data
+
+
+def apply_setup_file(data: dict, base: DrawSetup, path) -> DrawSetup:
+    """``base`` with the changes of a setup file's object ``data`` (:func:`setup_from_json`);
+    errors name ``path``."""
     changes = dict(data)
     try:
         if "outline" in changes:

@@ -329,16 +329,15 @@ def test_the_pair_list_in_chunks_gives_the_same_contacts_and_forces(precision):
     one = runs[1]
     assert int((one.contacts.j < sim.model.n).sum()) > 150
     tol = dict(float32=2e-6, float64=1e-13)[precision]
-    for k in (3,):
-        # The same pairs in the same order, the same history to rounding; positions within rounding
-        # of the force sums' order (200 steps of a settled pile, far below the chaos of a flow).
-        np.testing.assert_array_equal(np.asarray(runs[k].contacts.i), np.asarray(one.contacts.i))
-        np.testing.assert_array_equal(np.asarray(runs[k].contacts.j), np.asarray(one.contacts.j))
-        scale = float(np.abs(np.asarray(one.contacts.shear)).max())
-        np.testing.assert_allclose(np.asarray(runs[k].contacts.shear), np.asarray(one.contacts.shear),
-                                   atol=tol * 50 * scale)
-        drift = dict(float32=1e-5, float64=1e-12)[precision] * 0.01  # of a radius, after 200 steps
-        np.testing.assert_allclose(np.asarray(runs[k].position), np.asarray(one.position), atol=drift)
+    three = runs[3]
+    # The same pairs in the same order, the same history to rounding; positions within rounding
+    # of the force sums' order (200 steps of a settled pile, far below the chaos of a flow).
+    np.testing.assert_array_equal(np.asarray(three.contacts.i), np.asarray(one.contacts.i))
+    np.testing.assert_array_equal(np.asarray(three.contacts.j), np.asarray(one.contacts.j))
+    scale = float(np.abs(np.asarray(one.contacts.shear)).max())
+    np.testing.assert_allclose(np.asarray(three.contacts.shear), np.asarray(one.contacts.shear), atol=tol * 50 * scale)
+    drift = dict(float32=1e-5, float64=1e-12)[precision] * 0.01  # of a radius, after 200 steps
+    np.testing.assert_allclose(np.asarray(three.position), np.asarray(one.position), atol=drift)
     # The forces at the start (every neighbour overlapping by 1e-4 m): equal to the rounding of their sums.
     from jaxdraw.engine import interactions, step as step_lib
     from jaxdraw.engine.lists import rebuild_lists
