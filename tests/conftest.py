@@ -2,6 +2,7 @@
 numerics matter, with tolerances keyed by dtype (as jax-md does)."""
 
 import os
+import shutil
 import tempfile
 
 import jax
@@ -9,16 +10,26 @@ import numpy as np
 import pytest
 
 import jaxdraw.engine  # noqa: F401  (turns on x64 so a test can choose its precision)
-from jaxdraw.engine import simulate
+from jaxdraw.engine import compile_cache, simulate
 from jaxdraw.engine.materials import Material
 from jaxdraw.engine.scene import make_scene
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
-# The command lines turn on the persistent compilation cache: the suite's
-# (and its child processes') goes to a folder of its own, not the user's.
-if "JAXDRAW_CACHE_DIR" not in os.environ:
+# The persistent compilation cache, as the command lines use it, for every test: the suite's goes to
+# a folder of its own, not the user's. The process that makes it (pytest-xdist's controller, or pytest
+# alone) sets it before any worker starts, so the workers and their child processes share it, and a
+# program compiled by one test (the tiny draw's step, a calibration member's) is loaded by the others.
+# It is removed at the end of the session.
+_OWN_CACHE = "JAXDRAW_CACHE_DIR" not in os.environ
+if _OWN_CACHE:
     os.environ["JAXDRAW_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxdraw-test-cache-")
+compile_cache.enable()
+
+
+def pytest_unconfigure(config):
+    if _OWN_CACHE and not hasattr(config, "workerinput"):
+        shutil.rmtree(os.environ["JAXDRAW_CACHE_DIR"], ignore_errors=True)
 
 PRECISIONS = ("float32", "float64")
 

@@ -4,6 +4,7 @@ Importing JAX takes seconds; a misspelt key or ``--help`` must answer at once.
 Each check runs in a fresh interpreter, where nothing has imported JAX yet.
 """
 
+import os
 import subprocess
 import sys
 
@@ -85,9 +86,12 @@ def test_a_misspelt_scene_key_is_reported_without_jax(tmp_path):
 
 @pytest.mark.parametrize("jax_first", [False, True])
 def test_the_compile_cache_is_on_whether_or_not_jax_was_imported(tmp_path, jax_first):
+    """In the process that turns it on, and in a process that one starts (a pool's worker, a notebook's kernel)."""
+    show = ("import jax\nprint(jax.config.jax_compilation_cache_dir, jax.config.jax_persistent_cache_min_compile_time_secs,"
+            " jax.config.jax_persistent_cache_min_entry_size_bytes)")
     code = ("import jax\n" if jax_first else "") + (
-        f"from jaxdraw.engine import compile_cache\ncompile_cache.enable({str(tmp_path)!r})\n"
-        "import jax\nprint(jax.config.jax_compilation_cache_dir, jax.config.jax_persistent_cache_min_compile_time_secs,"
-        " jax.config.jax_persistent_cache_min_entry_size_bytes)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.split() == [str(tmp_path), "0.0", "0"]
+        f"from jaxdraw.engine import compile_cache\ncompile_cache.enable({str(tmp_path)!r})\n{show}\n"
+        f"import subprocess, sys\nsubprocess.run([sys.executable, '-c', {show!r}], check=True)")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}  # not the suite's own cache
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    assert out.stdout.split() == [str(tmp_path), "0.0", "0"] * 2

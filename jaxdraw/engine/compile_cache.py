@@ -36,18 +36,19 @@ _SETTINGS = {"jax_persistent_cache_min_compile_time_secs": 0.0, "jax_persistent_
 def enable(folder: Optional[Path] = None) -> Path:
     """Turn on the persistent compilation cache in ``folder`` (default: :func:`default_folder`).
 
-    Where JAX is not imported yet, through its environment variables (which it
-    reads when it is), so that a command's start-up and its input errors do
-    not wait seconds for JAX; else through its configuration."""
+    Through JAX's environment variables, which it reads when it is imported
+    (so that a command's start-up and its input errors do not wait seconds
+    for JAX) and which the processes this one starts inherit (a pool's
+    workers, a notebook's kernel); where JAX is imported already, through its
+    configuration as well."""
     import sys
 
     folder = Path(folder) if folder is not None else default_folder()
     settings = {"jax_compilation_cache_dir": str(folder), **_SETTINGS}
     jax = sys.modules.get("jax")
+    for name, value in settings.items():
+        os.environ[name.upper()] = str(value)
     if jax is not None and hasattr(jax, "config"):
         for name, value in settings.items():
             jax.config.update(name, value)
-    else:
-        for name, value in settings.items():
-            os.environ[name.upper()] = str(value)
     return folder
