@@ -221,13 +221,13 @@ def _ready(folder: Path) -> None:
     files.prepare_folder(folder, resume=False)
 
 
-def _run(member: Member, setup: DrawSetup, key: str, folder: Path, figures: bool, cache: bool = False) -> dict:
+def _run(member: Member, setup: DrawSetup, key: str, folder: Path, figures: bool, cache: Optional[bool] = None) -> dict:
     from jaxdraw.draw import output
     from jaxdraw.draw.run import DrawRun
     from jaxdraw.engine import compile_cache
 
-    if cache:
-        compile_cache.enable()
+    if cache is not None:
+        compile_cache.enable() if cache else compile_cache.disable()
     t0 = time.perf_counter()
     folder = Path(folder)
     record = dict(schema=SCHEMA, **member.describe(), key=key, code_version=code_version(), status="done",
@@ -248,7 +248,7 @@ def _run(member: Member, setup: DrawSetup, key: str, folder: Path, figures: bool
     return record
 
 
-def run_member(member: Member, folder: Path, *, figures: bool = False, cache: bool = False) -> dict:
+def run_member(member: Member, folder: Path, *, figures: bool = False, cache: Optional[bool] = None) -> dict:
     """Run one member in this process and write its results to ``folder``; returns its record.
 
     The record (also ``folder/member.json``): schema, scene, changes, seed,
@@ -256,8 +256,10 @@ def run_member(member: Member, folder: Path, *, figures: bool = False, cache: bo
     or None), wall_seconds and results (draws, total_mass, top_draw,
     top_mass, stopped, hangup_mass, table_6: [{draw, accumulated_mass,
     column_height}] per draw), None where the member failed. An invalid
-    member raises :class:`MemberError` before anything runs. cache: turn on
-    JAX's persistent compilation cache in this process (see run_ensemble).
+    member raises :class:`MemberError` before anything runs. cache: True
+    turns JAX's persistent compilation cache on in this process, False off
+    (even where a parent process turned it on), None leaves it as it is
+    (see run_ensemble).
     """
     setup = member_setup(member)
     return _run(member, setup, _key(setup), Path(folder), figures, cache)
@@ -350,7 +352,8 @@ def run_ensemble(members: Sequence[Member], out: Path, workers: Optional[int] = 
     figures: each member's figures too (off: they take longer than a small draw).
     cache: the workers use JAX's persistent compilation cache
       (:mod:`jaxdraw.engine.compile_cache`), so that members of the same
-      shapes compile once.
+      shapes compile once; False: they do not, even where this process has
+      it on.
 
     Each record is :func:`run_member`'s, with status 'done', 'cached' (an
     earlier call ran it), 'failed' (its error's text in ``error``) or

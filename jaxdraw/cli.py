@@ -461,10 +461,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    if not args.no_cache:
-        from jaxdraw.engine import compile_cache
+    from jaxdraw.engine import compile_cache
 
-        compile_cache.enable()
+    compile_cache.disable() if args.no_cache else compile_cache.enable()
     return args.func(args)
 
 

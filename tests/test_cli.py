@@ -481,15 +481,18 @@ def test_draw_refuses_a_folder_holding_files_of_the_user(tmp_path, capsys):
 
 
 def test_the_compilation_cache_fills_its_folder_unless_turned_off(tmp_path):
+    """--no-cache holds even where a parent process turned the cache on (JAX's variables are inherited)."""
     scene = ROOT / "examples" / "two_disks.toml"
+    inherited = tmp_path / "inherited"
     for flag, cache in (("--no-cache", tmp_path / "off"), (None, tmp_path / "on")):
-        env = dict(os.environ, JAXDRAW_CACHE_DIR=str(cache))
+        env = dict(os.environ, JAXDRAW_CACHE_DIR=str(cache), JAX_COMPILATION_CACHE_DIR=str(inherited))
         argv = [sys.executable, "-m", "jaxdraw.cli", "simulate", str(scene), "--out", str(tmp_path / f"out-{cache.name}"),
                 "--no-progress"] + ([flag] if flag else [])
         done = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=600)
         assert done.returncode == 0, done.stderr
         entries = list(cache.rglob("*")) if cache.exists() else []
         assert bool(entries) == (flag is None), (flag, entries[:3])
+        assert not inherited.exists() or not any(inherited.iterdir()), flag
 
 
 def test_help_imports_no_jax():

@@ -95,3 +95,15 @@ def test_the_compile_cache_is_on_whether_or_not_jax_was_imported(tmp_path, jax_f
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}  # not the suite's own cache
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
     assert out.stdout.split() == [str(tmp_path), "0.0", "0"] * 2
+
+
+@pytest.mark.parametrize("jax_first", [False, True])
+def test_the_compile_cache_turned_off_stays_off_in_children_too(tmp_path, jax_first):
+    """disable() (--no-cache) after a parent or this process turned the cache on: off here and in a child."""
+    show = "import jax\nprint(jax.config.jax_compilation_cache_dir)"
+    code = ("import jax\n" if jax_first else "") + (
+        f"from jaxdraw.engine import compile_cache\ncompile_cache.enable({str(tmp_path)!r})\ncompile_cache.disable()\n"
+        f"{show}\nimport subprocess, sys\nsubprocess.run([sys.executable, '-c', {show!r}], check=True)")
+    env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(tmp_path / "a-parent-s"))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    assert out.stdout.split() == ["None", "None"]

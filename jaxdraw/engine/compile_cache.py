@@ -18,7 +18,7 @@ import os
 from pathlib import Path
 from typing import Optional
 
-__all__ = ["default_folder", "enable"]
+__all__ = ["default_folder", "disable", "enable"]
 
 
 def default_folder() -> Path:
@@ -52,3 +52,14 @@ def enable(folder: Optional[Path] = None) -> Path:
         for name, value in settings.items():
             jax.config.update(name, value)
     return folder
+
+
+def disable() -> None:
+    """Turn the persistent cache off in this process and in those it starts (``--no-cache``), even where
+    a parent process turned it on: its environment variables are inherited, and JAX reads them."""
+    import sys
+
+    os.environ.pop("JAX_COMPILATION_CACHE_DIR", None)
+    jax = sys.modules.get("jax")
+    if jax is not None and hasattr(jax, "config"):
+        jax.config.update("jax_compilation_cache_dir", None)
