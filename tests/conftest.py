@@ -28,7 +28,7 @@ compile_cache.enable()
 
 
 def pytest_unconfigure(config):
-    if _OWN_CACHE and not hasattr(config, "workerinput"):
+    if _OWN_CACHE:  # the process that made it (xdist's workers inherit the variable, so are not)
         shutil.rmtree(os.environ["JAXDRAW_CACHE_DIR"], ignore_errors=True)
 
 PRECISIONS = ("float32", "float64")

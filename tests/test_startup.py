@@ -107,3 +107,18 @@ def test_the_compile_cache_turned_off_stays_off_in_children_too(tmp_path, jax_fi
     env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(tmp_path / "a-parent-s"))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
     assert out.stdout.split() == ["None", "None"]
+
+
+def test_the_compile_cache_moves_and_stops_after_this_process_has_compiled(tmp_path):
+    """JAX opens its cache at the first compile: a later disable() or enable(elsewhere) still holds."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    code = (f"import jax, jax.numpy as jnp, os\nfrom jaxdraw.engine import compile_cache\n"
+            f"count = lambda p: len(os.listdir(p)) if os.path.isdir(p) else 0\n"
+            f"compile_cache.enable({str(a)!r})\njax.jit(lambda x: x + 1)(jnp.ones(3))\nfirst = count({str(a)!r})\n"
+            f"compile_cache.disable()\njax.jit(lambda x: x * 3)(jnp.ones(3))\noff = count({str(a)!r})\n"
+            f"compile_cache.enable({str(b)!r})\njax.jit(lambda x: x - 5)(jnp.ones(3))\n"
+            f"print(first, off, count({str(a)!r}), count({str(b)!r}))")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    first, off, later, moved = (int(v) for v in out.stdout.split())
+    assert first > 0 and off == first and later == first and moved > 0

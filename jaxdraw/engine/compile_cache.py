@@ -51,7 +51,16 @@ def enable(folder: Optional[Path] = None) -> Path:
     if jax is not None and hasattr(jax, "config"):
         for name, value in settings.items():
             jax.config.update(name, value)
+        _reset()
     return folder
+
+
+def _reset() -> None:
+    """JAX opens its cache once, at the first compile after it is set; forget the one it opened, so that
+    a change of folder, or turning it off, holds after this process has compiled."""
+    from jax.experimental.compilation_cache import compilation_cache
+
+    compilation_cache.reset_cache()
 
 
 def disable() -> None:
@@ -63,3 +72,4 @@ def disable() -> None:
     jax = sys.modules.get("jax")
     if jax is not None and hasattr(jax, "config"):
         jax.config.update("jax_compilation_cache_dir", None)
+        _reset()
