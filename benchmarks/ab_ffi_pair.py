@@ -18,8 +18,9 @@ state (``profile_step.py``'s scene and settling):
   the forces added straight onto the disks, on one thread.
 
 Each runs ``--inner`` times in one compiled loop that carries the shear
-history and sums every force and torque (so that nothing is dropped as
-unused); the three are timed by turns (``profile_step.interleaved``).
+history and the positions and sums every force and torque (so that nothing
+is dropped as unused or hoisted out of the loop); the three are timed by
+turns (``profile_step.interleaved``).
 ``jnp`` and ``ffi`` are checked against each other first.
 
     python benchmarks/ab_ffi_pair.py [--width-scale 1] [--settle 6000] [--inner 100] [--repeats 11]
@@ -138,25 +139,32 @@ def main(argv=None) -> int:
 
     k = args.inner
 
+    # The inputs are arguments, not constants, and the positions move with the loop's sum (by zero times
+    # it: XLA keeps a product with zero, which is NaN for an infinite sum), so that nothing of the law
+    # is the same from one evaluation to the next and can be hoisted out of the loop.
     def looped(law):
-        def run():
+        def run(x, v, w, r, i, j, s):
             def body(_, carry):
-                s, acc = carry
-                f, t, s = law(*disks, i, j, s)
-                return s, acc + jnp.sum(f) + jnp.sum(t)
-            return jax.lax.fori_loop(0, k, body, (shear, f32(0)))
+                x, s, acc = carry
+                f, t, s = law(x, v, w, r, i, j, s)
+                acc = acc + jnp.sum(f) + jnp.sum(t)
+                return x + f32(0) * acc, s, acc
+            return jax.lax.fori_loop(0, k, body, (x, s, f32(0)))
         return jax.jit(run)
 
-    def engine():
+    def engine(params, st):
         def body(_, carry):
-            contacts, acc = carry
-            table, mass, _, per_r2 = contact_inputs(model, sim.params, state)
-            f, t, contacts = particle_interactions(model, table, state.replace(contacts=contacts), mass, per_r2)
-            return contacts, acc + jnp.sum(f) + jnp.sum(t)
-        return jax.lax.fori_loop(0, k, body, (state.contacts, f32(0)))
+            st, acc = carry
+            table, mass, _, per_r2 = contact_inputs(model, params, st)
+            f, t, contacts = particle_interactions(model, table, st, mass, per_r2)
+            acc = acc + jnp.sum(f) + jnp.sum(t)
+            return st.replace(contacts=contacts, position=st.position + f32(0) * acc), acc
+        return jax.lax.fori_loop(0, k, body, (st, f32(0)))
 
     fns = {"engine": jax.jit(engine), "jnp": looped(pair_law_jnp), "ffi": looped(pair_law_ffi)}
-    res = ps.interleaved(fns, (), args.repeats, {name: k for name in fns})
+    inputs = {"engine": (sim.params, state), "jnp": (*disks, i, j, shear), "ffi": (*disks, i, j, shear)}
+    calls = {name: (lambda fn, a: (lambda: fn(*a)))(fns[name], inputs[name]) for name in fns}
+    res = ps.interleaved(calls, (), args.repeats, {name: k for name in fns})
     print(f"load {os.getloadavg()[0]:.2f}; per evaluation, median (min-max) of {args.repeats} rounds:")
     for name, r in res.items():
         print(f"  {name:6s} wall {r['wall'] * 1e3:.4f} ms ({r['wall_min'] * 1e3:.4f}-{r['wall_max'] * 1e3:.4f}), "
