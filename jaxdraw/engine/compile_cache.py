@@ -41,35 +41,32 @@ def enable(folder: Optional[Path] = None) -> Path:
     for JAX) and which the processes this one starts inherit (a pool's
     workers, a notebook's kernel); where JAX is imported already, through its
     configuration as well."""
-    import sys
-
     folder = Path(folder) if folder is not None else default_folder()
     settings = {"jax_compilation_cache_dir": str(folder), **_SETTINGS}
-    jax = sys.modules.get("jax")
     for name, value in settings.items():
         os.environ[name.upper()] = str(value)
-    if jax is not None and hasattr(jax, "config"):
-        for name, value in settings.items():
-            jax.config.update(name, value)
-        _reset()
+    _configure(settings)
     return folder
 
 
-def _reset() -> None:
-    """JAX opens its cache once, at the first compile after it is set; forget the one it opened, so that
-    a change of folder, or turning it off, holds after this process has compiled."""
+def _configure(settings: dict) -> None:
+    """Where JAX is imported already: set ``settings`` in its configuration, and forget the cache it
+    opened (JAX opens it once, at the first compile after it is set), so that a change of folder, or
+    turning it off, holds after this process has compiled."""
+    import sys
+
+    jax = sys.modules.get("jax")
+    if jax is None or not hasattr(jax, "config"):
+        return
     from jax.experimental.compilation_cache import compilation_cache
 
+    for name, value in settings.items():
+        jax.config.update(name, value)
     compilation_cache.reset_cache()
 
 
 def disable() -> None:
     """Turn the persistent cache off in this process and in those it starts (``--no-cache``), even where
     a parent process turned it on: its environment variables are inherited, and JAX reads them."""
-    import sys
-
     os.environ.pop("JAX_COMPILATION_CACHE_DIR", None)
-    jax = sys.modules.get("jax")
-    if jax is not None and hasattr(jax, "config"):
-        jax.config.update("jax_compilation_cache_dir", None)
-        _reset()
+    _configure({"jax_compilation_cache_dir": None})
