@@ -167,7 +167,9 @@ def test_a_scene_without_rotation_or_servo_steps_bit_for_bit_as_before(precision
     if str(ref["jax_version"]) != jax.__version__:
         pytest.skip(f"reference recorded with jax {ref['jax_version']}, running {jax.__version__}")
     sim = simulate.build(reference_scene(precision))
-    step = simulate.make_step(sim.model)
+    # The recording's disk-pair law: jax.numpy (the compiled loop rounds otherwise, and by the
+    # processor: tests/test_native_pairs.py holds it to this law).
+    step = simulate.make_step(sim.model.replace(pair_law="xla"))
     final, _ = jax.jit(lambda p, s: simulate.rollout(step, p, s, 400))(sim.params, sim.state)
     for key in ("position", "velocity", "angular_velocity"):
         np.testing.assert_array_equal(np.asarray(getattr(final, key)), ref[f"{precision}_{key}"])

@@ -14,8 +14,11 @@ SCOPES = ("walls", "sinks", "bonds", "rolling_resistance", "normal_dashpot", "sh
 
 
 def traced_scopes(scene):
+    """The named scopes of the scene's step, its disk pairs under the jax.numpy law (the compiled loop,
+    jaxdraw.engine.native_pairs, takes the same switches as constants: tests/test_native_pairs.py)."""
     sim = simulate.build(scene)
-    text = jax.jit(simulate.make_step(sim.model)).lower(sim.params, sim.state).as_text(debug_info=True)
+    model = sim.model.replace(pair_law="xla")
+    text = jax.jit(simulate.make_step(model)).lower(sim.params, sim.state).as_text(debug_info=True)
     return {s for s in SCOPES if s in text}
 
 
@@ -324,7 +327,7 @@ def test_the_pair_list_in_chunks_gives_the_same_contacts_and_forces(precision):
     assert sim.model.pair_chunks == model_lib.PAIR_CHUNKS == 1  # one chain unless asked
     runs = {}
     for k in (1, 3):  # 3 chunks: uneven edges; the forces below take 4
-        model = sim.model.replace(pair_chunks=k)
+        model = sim.model.replace(pair_chunks=k, pair_law="xla")  # the chunks are for the jax.numpy law
         runs[k] = jax.jit(lambda s, m=model: simulate.advance_steps(m, sim.params, s, 200))(sim.state)
     one = runs[1]
     assert int((one.contacts.j < sim.model.n).sum()) > 150
@@ -344,7 +347,7 @@ def test_the_pair_list_in_chunks_gives_the_same_contacts_and_forces(precision):
 
     start = rebuild_lists(sim.model, sim.state)
     table, mass, _, per_r2 = step_lib.contact_inputs(sim.model, sim.params, start)
-    forces = {k: jax.jit(lambda s, m=sim.model.replace(pair_chunks=k): interactions.particle_interactions(
+    forces = {k: jax.jit(lambda s, m=sim.model.replace(pair_chunks=k, pair_law="xla"): interactions.particle_interactions(
         m, table, s, mass, per_r2))(start) for k in (1, 4)}
     (f1, t1, c1), (f4, t4, c4) = forces[1], forces[4]
     assert float(np.abs(np.asarray(f1)).max()) > 0

@@ -477,6 +477,7 @@ class DrawRun:
             barrier_disks=len(self.layout.barrier_slots),
             thickness=s.thickness,
             precision=s.precision,
+            pair_law=simulate.law_in_use(self.model),
             dt=self.dt,
             dt_critical=self.dt_critical,
             steps=self.steps,

@@ -27,7 +27,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxdraw.engine import bonds
+from jaxdraw.engine import bonds, native_pairs
 from jaxdraw.engine.contact import linear_contact, safe_sqrt
 from jaxdraw.engine.model import Model
 from jaxdraw.engine.state import ContactList, Params, State
@@ -97,17 +97,26 @@ def pair_contact_forces(model: Model, table, state: State, mass, mass_per_r2=Non
     (``model.uniform_material``). :func:`particle_interactions` sums these
     into the disks' forces; :mod:`jaxdraw.engine.contacts` reports them.
     """
+    return pair_contact_law(model, table, state.position, state.velocity, state.angular_velocity, state.radius,
+                            state.material, state.contacts, mass, mass_per_r2)
+
+
+def pair_contact_law(model: Model, table, position, velocity, angular_velocity, radius, material, c: ContactList,
+                     mass, mass_per_r2=None):
+    """:func:`pair_contact_forces` of the disks' arrays (position [N, 2],
+    velocity [N, 2], angular velocity [N], radius [N], material [N]) and
+    the pair list ``c``: the law itself, which
+    :mod:`jaxdraw.engine.native_pairs` also differentiates."""
     n_slots = model.n
-    c = state.contacts
     valid = c.j < n_slots
     i = jnp.minimum(c.i, n_slots - 1)
     j = jnp.minimum(c.j, n_slots - 1)
     # The lists hold alive disks only: a disk removed in a step asks for a
     # rebuild before the next one (see make_step), so no alive check is needed.
     active = valid
-    x, y = state.position[:, 0], state.position[:, 1]
-    vx, vy = state.velocity[:, 0], state.velocity[:, 1]
-    w, r = state.angular_velocity, state.radius
+    x, y = position[:, 0], position[:, 1]
+    vx, vy = velocity[:, 0], velocity[:, 1]
+    w, r = angular_velocity, radius
     d, nx, ny = distance_and_normal(x[j] - x[i], y[j] - y[i])
     ri, rj = r[i], r[j]
     overlap = jnp.where(active, ri + rj - d, 0)
@@ -121,7 +130,7 @@ def pair_contact_forces(model: Model, table, state: State, mass, mass_per_r2=Non
         u = model.uniform_material
         props = _props(table, model, u, u)
     else:
-        props = _props(table, model, state.material[i], state.material[j])
+        props = _props(table, model, material[i], material[j])
     if mass_per_r2 is not None:
         # One material: masses scale as R^2, so m_c needs no gathers of its own.
         ri2, rj2 = ri * ri, rj * rj
@@ -166,6 +175,9 @@ def particle_interactions(model: Model, table, state: State, mass, mass_per_r2=N
     the same contact law entry by entry (the history bit for bit), the
     forces on the disks summed in another order.
     """
+    if native_pairs.uses_native(model):
+        # One loop, already split over the CPU's threads: the chunks below are for XLA's own code.
+        return native_pairs.pair_forces(model, table, state, mass, mass_per_r2, _pair_law_of_arrays)
     c = state.contacts
     size = c.i.shape[0]
     k = min(model.pair_chunks, size)
@@ -186,13 +198,28 @@ def particle_interactions(model: Model, table, state: State, mass, mass_per_r2=N
     return force, torque, joined
 
 
+def _pair_law_of_arrays(model: Model, with_mass_per_r2: bool, table, position, velocity, angular_velocity, radius,
+                        material, i, j, shear, rolling, mass, mass_per_r2):
+    """(force [N, 2], torque [N], new shear [P], new rolling [P]) of the jax.numpy law, from arrays:
+    what :mod:`jaxdraw.engine.native_pairs` computes, and differentiates through this function."""
+    c = ContactList(i, j, shear, rolling)
+    f, new, torques = pair_contact_law(model, table, position, velocity, angular_velocity, radius, material, c,
+                                       mass, mass_per_r2[0] if with_mass_per_r2 else None)
+    force, torque = pair_forces_on_lists(model, c, f, torques)
+    return force, torque, new.shear, new.rolling
+
+
 def pair_forces_on_disks(model: Model, state: State, f, torques):
     """The force [N, 2] and torque [N] on every disk of the pair forces ``f``
     (:func:`pair_contact_forces`, with its (torque_i, torque_j))."""
+    return pair_forces_on_lists(model, state.contacts, f, torques)
+
+
+def pair_forces_on_lists(model: Model, c: ContactList, f, torques):
+    """:func:`pair_forces_on_disks` of the pair list ``c``."""
     fn, fs, nx, ny = f.normal_force, f.shear_force, f.normal[:, 0], f.normal[:, 1]
     fx = -fn * nx - fs * ny
     fy = -fn * ny + fs * nx
-    c = state.contacts
     return _scatter_pairs(model.n, c.i, c.j, fx, fy, *torques)
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import warnings
 from typing import Optional
 
@@ -44,6 +45,18 @@ class SimulationError(RuntimeError):
 # and slower at 9,594 and 29,718 (benchmarks/README.md, "What was tried").
 PAIR_CHUNKS = 1
 
+# The pair law a step uses (Model.pair_law; jaxdraw.engine.native_pairs): "auto" (the compiled loop
+# on the CPU where it builds, else jax.numpy), "native" (the loop, or an error) or "xla" (jax.numpy).
+PAIR_LAWS = ("auto", "native", "xla")
+
+
+def requested_pair_law() -> str:
+    """The pair law ``$JAXDRAW_PAIR_LAW`` asks for (default ``auto``); ValueError where it is misspelt."""
+    choice = os.environ.get("JAXDRAW_PAIR_LAW", "auto").strip().lower() or "auto"
+    if choice not in PAIR_LAWS:
+        raise ValueError(f"JAXDRAW_PAIR_LAW={choice!r}: expected one of {', '.join(PAIR_LAWS)}")
+    return choice
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Model:
@@ -72,6 +85,8 @@ class Model:
     displacement_limit: Optional[float] = None
     # The pair list's static chunks, each its own chain of contact law and scatter (PAIR_CHUNKS above).
     pair_chunks: int = 1
+    # Which code runs the disk-pair law (PAIR_LAWS above).
+    pair_law: str = "auto"
     # The few much larger disks, searched apart (jaxdraw.engine.neighbors; None: cells fit the largest).
     large: Optional[nb.LargeDisks] = None
 
@@ -227,6 +242,7 @@ def build(scene: Scene, *, materials_for_fill=()) -> Simulation:
         compensated=dtype == jnp.float32,
         displacement_limit=limit,
         pair_chunks=PAIR_CHUNKS,
+        pair_law=requested_pair_law(),
         large=large,
     )
     params = Params(

@@ -24,6 +24,7 @@ import numpy as np
 from jaxdraw.engine.energy import energy_budget_fn, gravitational_energy, kinetic_energy
 from jaxdraw.engine.lists import fit, grow
 from jaxdraw.engine.model import Model, Simulation, SimulationError, build
+from jaxdraw.engine.native_pairs import law_in_use
 from jaxdraw.engine.neighbors import Overflow
 from jaxdraw.engine.contacts import contact_report, frame_contacts
 from jaxdraw.engine.history import HistoryTable, columns, history_table, make_sampler
@@ -356,6 +357,7 @@ def run(scene: Scene, *, progress: Optional[bool] = None, chunk_steps: int = 200
         "particle_slots": model.n,
         "frames": n_frames + 1,
         "precision": scene.precision,
+        "pair_law": law_in_use(model),
         "wall_seconds": wall_before + _time.perf_counter() - t_start,
         "compile_seconds": at.compile_seconds,
         "run_seconds": at.run_seconds,

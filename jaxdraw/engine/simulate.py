@@ -50,6 +50,7 @@ from jaxdraw.engine.model import (
     estimate_dt,
     initial_state,
 )
+from jaxdraw.engine.native_pairs import law_in_use
 from jaxdraw.engine.rollout import Frame, advance_steps, make_advance, rollout
 from jaxdraw.engine.runner import Runner, RunProgress, RunResult, RunStopped, check_state, run
 from jaxdraw.engine.step import make_step, mass_and_inertia
@@ -78,6 +79,7 @@ __all__ = [
     "grow",
     "initial_state",
     "kinetic_energy",
+    "law_in_use",
     "make_advance",
     "make_step",
     "mass_and_inertia",
