@@ -21,12 +21,18 @@ from typing import Optional
 __all__ = ["default_folder", "disable", "enable"]
 
 
+def user_folder(name: str) -> Path:
+    """``$XDG_CACHE_HOME/jaxdraw/<name>`` (``~/.cache/jaxdraw/<name>``): where this user's runs keep
+    what they can rebuild (compiled programs here, the pair law's library in native_pairs)."""
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "jaxdraw" / name
+
+
 def default_folder() -> Path:
     """The cache folder this user's runs share (see the module docstring)."""
     if os.environ.get("JAXDRAW_CACHE_DIR"):
         return Path(os.environ["JAXDRAW_CACHE_DIR"])
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "jaxdraw" / "xla"
+    return user_folder("xla")
 
 
 # Every compile counts: a step compiles in seconds, a small helper in less.

@@ -40,6 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxdraw.engine import compile_cache
 from jaxdraw.engine.model import Model
 from jaxdraw.engine.state import ContactList
 
@@ -58,10 +59,10 @@ class NativeBuildError(RuntimeError):
 
 
 def library_folder() -> Path:
+    """Where the library is built: ``$JAXDRAW_NATIVE_DIR``, else the user's ``jaxdraw/native`` cache."""
     if os.environ.get("JAXDRAW_NATIVE_DIR"):
         return Path(os.environ["JAXDRAW_NATIVE_DIR"])
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "jaxdraw" / "native"
+    return compile_cache.user_folder("native")
 
 
 def _compiler() -> Optional[str]:
