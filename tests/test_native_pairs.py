@@ -1,11 +1,13 @@
-"""The disk-pair law as one compiled loop (jaxdraw.engine.native_pairs) against the jax.numpy law.
+"""The disk-pair law and the pair search as compiled loops (jaxdraw.engine.native_pairs, native_lists)
+against the jax.numpy law and search.
 
 The loop must be the same law: the same history entry by entry and the same forces on the disks, to the
 rounding of their sums, for every optional part of the law, in float32 and float64; the same whatever the
-number of threads; the same derivatives (the loop borrows the jax.numpy law's); and it must say clearly
-when it cannot be built.
+number of threads or the list's spare room; the same derivatives (the loop borrows the jax.numpy law's);
+and it must say clearly when it cannot be built. The search must make the same list, entry for entry.
 """
 
+import dataclasses
 import functools
 import os
 import subprocess
@@ -18,9 +20,10 @@ import numpy as np
 import pytest
 
 from conftest import ore, scene_of, wall
-from jaxdraw.engine import interactions, native_pairs, simulate
+from jaxdraw.engine import interactions, native_lists, native_pairs, neighbors, simulate
 from jaxdraw.engine import step as step_lib
 from jaxdraw.engine.lists import rebuild_lists
+from jaxdraw.engine.state import ContactList
 
 pytestmark = pytest.mark.skipif(native_pairs.available() is not None or jax.default_backend() != "cpu",
                                 reason=f"the compiled pair law is not available here: {native_pairs.available()}")
@@ -129,6 +132,25 @@ def test_the_result_does_not_depend_on_the_number_of_threads(precision, monkeypa
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+def test_the_result_does_not_depend_on_the_list_s_spare_room(precision):
+    """Empty entries appended to the list (a larger capacity, as lists.grow leaves it) change no bit."""
+    model, params, state = _developed(precision, "two materials, rolling, both dashpots")
+    native = model.replace(pair_law="native")
+    c, n = state.contacts, model.n
+    extra = 5000
+    empty = jnp.full((extra,), n, c.i.dtype)
+    zeros = jnp.zeros((extra,), c.shear.dtype)
+    roomy = state.replace(contacts=ContactList(jnp.concatenate([c.i, empty]), jnp.concatenate([c.j, empty]),
+                                               jnp.concatenate([c.shear, zeros]), jnp.concatenate([c.rolling, zeros])))
+    force, torque, new = jax.jit(lambda s: _pair_forces(native, params, s))(state)
+    force2, torque2, new2 = jax.jit(lambda s: _pair_forces(native, params, s))(roomy)
+    np.testing.assert_array_equal(np.asarray(force2), np.asarray(force))
+    np.testing.assert_array_equal(np.asarray(torque2), np.asarray(torque))
+    p = c.i.shape[0]
+    np.testing.assert_array_equal(np.asarray(new2.shear)[:p], np.asarray(new.shear))
+    np.testing.assert_array_equal(np.asarray(new2.shear)[p:], 0.0)
+
+
 def test_steps_with_the_loop_stay_within_rounding_of_the_jax_numpy_law(precision):
     """200 steps of the heap (settling, not a flow): positions within a rounding-sized drift."""
     model, params, state = _developed(precision, "two materials, rolling, both dashpots")
@@ -214,8 +236,76 @@ def test_the_step_calls_the_loop_with_the_scenes_switches(parts):
     assert len(calls) == 1
     for name in ("rolling", "normal_dashpot", "shear_dashpot"):
         assert f"{name} = {'true' if name in parts else 'false'}" in calls[0]
+    assert text.count("custom_call @jaxdraw_pair_search") == 1  # the rebuild's
     plain = jax.jit(simulate.make_step(sim.model.replace(pair_law="xla"))).lower(sim.params, sim.state).as_text()
-    assert "jaxdraw_pair_law" not in plain
+    assert "jaxdraw_pair_law" not in plain and "jaxdraw_pair_search" not in plain
+
+
+def _rebuilt(model, state):
+    return jax.jit(lambda s: rebuild_lists(model, s))(state)
+
+
+def _assert_same_lists(a, b):
+    for name in ("i", "j", "shear", "rolling"):
+        np.testing.assert_array_equal(np.asarray(getattr(b.contacts, name)), np.asarray(getattr(a.contacts, name)))
+    np.testing.assert_array_equal(np.asarray(b.lists.needed), np.asarray(a.lists.needed))
+    assert int(b.lists.overflow) == int(a.lists.overflow)
+
+
+def test_the_compiled_search_makes_the_jax_numpy_search_s_list(precision):
+    """Entry for entry, with the history carried over: disks moved by up to the skin since the last list
+    (pairs lost, pairs made, pairs kept), some dead, one far outside the grid."""
+    model, params, state = _developed(precision, "two materials, rolling, both dashpots")
+    rng = np.random.default_rng(1)
+    n = model.n
+    x = np.asarray(state.position) + rng.uniform(-0.004, 0.004, (n, 2))
+    x[7] = (1e9, -1e9)
+    alive = np.asarray(state.alive).copy()
+    alive[rng.choice(n, 40, replace=False)] = False
+    moved = state.replace(position=jnp.asarray(x, state.position.dtype), alive=jnp.asarray(alive))
+    ref = _rebuilt(model, moved)
+    native = _rebuilt(model.replace(pair_law="native"), moved)
+    _assert_same_lists(ref, native)
+    old, new = state.contacts, ref.contacts
+    key = lambda c: set(zip(np.asarray(c.i).tolist(), np.asarray(c.j).tolist())) - {(n, n)}  # noqa: E731
+    kept, made = key(old) & key(new), key(new) - key(old)
+    assert len(kept) > 3000 and len(made) > 100 and len(key(old) - key(new)) > 100
+    assert np.count_nonzero(np.asarray(new.shear)) > 1000  # carried history
+    assert int(ref.lists.overflow) == 0
+
+
+def test_the_compiled_search_overflows_as_the_jax_numpy_search(precision):
+    """A list and cells too small: the same flags, the same room reported as needed, the same first entries."""
+    model, params, state = _developed(precision, "one material, normal dashpot")
+    found = int(state.lists.needed[1])
+    small = model.replace(neighbor_capacity=found // 2, grid=dataclasses.replace(model.grid, cell_capacity=2))
+    ref = _rebuilt(small, state)
+    _assert_same_lists(ref, _rebuilt(small.replace(pair_law="native"), state))
+    bits = int(ref.lists.overflow)
+    assert bits & int(neighbors.CELL_OVERFLOW) and bits & int(neighbors.PARTICLE_OVERFLOW)
+
+
+def test_history_derivatives_through_the_compiled_search():
+    """The history is gathered in jax.numpy: its derivatives are the jax.numpy search's."""
+    model, params, state = _developed("float64", "two materials, rolling, both dashpots")
+    weights = jnp.asarray(np.random.default_rng(2).normal(size=model.neighbor_capacity))
+
+    def carried(shear, m):
+        s = state.replace(contacts=dataclasses.replace(state.contacts, shear=shear))
+        return jnp.sum(weights * rebuild_lists(m, s).contacts.shear)
+
+    grads = [jax.jit(jax.grad(carried), static_argnums=1)(state.contacts.shear, m)
+             for m in (model, model.replace(pair_law="native"))]
+    assert np.count_nonzero(np.asarray(grads[0])) > 1000
+    np.testing.assert_array_equal(np.asarray(grads[1]), np.asarray(grads[0]))
+
+
+def test_scenes_with_large_disks_searched_apart_keep_the_jax_numpy_search():
+    model, params, state = _developed("float64", "one material, normal dashpot")
+    native = model.replace(pair_law="native")
+    assert native_lists.uses_native(native)
+    apart = native.replace(large=neighbors.LargeDisks(slots=np.asarray([0], np.int32), radius=0.0101, reach=2))
+    assert not native_lists.uses_native(apart)
 
 
 def test_the_library_is_built_once_per_source(tmp_path):

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxdraw.engine import native_lists
 from jaxdraw.engine import neighbors as nb
 from jaxdraw.engine.contact import safe_sqrt
 from jaxdraw.engine.model import Model
@@ -28,12 +29,16 @@ from jaxdraw.engine.walls import listed_wall_gaps, wall_positions
 def rebuild_lists(model: Model, state: State) -> State:
     """Rebuild the Verlet lists from the current positions, keeping contact history."""
     x = jax.lax.stop_gradient(state.position)
-    i, j, flags, (fullest, found) = nb.particle_pairs(
-        x, state.radius, state.alive, model.grid, model.skin, model.neighbor_capacity, return_counts=True,
-        large=model.large)
-    wall_found = jnp.zeros((), jnp.int32)
     old = state.contacts
-    shear, rolling = nb.carry_history(old.i, old.j, i, j, model.n, old.shear, old.rolling, n_i=model.n)
+    if native_lists.uses_native(model):
+        i, j, flags, (fullest, found), (shear, rolling) = native_lists.pair_list(
+            model, x, state.radius, state.alive, old.i, old.j, (old.shear, old.rolling))
+    else:
+        i, j, flags, (fullest, found) = nb.particle_pairs(
+            x, state.radius, state.alive, model.grid, model.skin, model.neighbor_capacity, return_counts=True,
+            large=model.large)
+        shear, rolling = nb.carry_history(old.i, old.j, i, j, model.n, old.shear, old.rolling, n_i=model.n)
+    wall_found = jnp.zeros((), jnp.int32)
     changes = dict(contacts=ContactList(i, j, shear, rolling))
     if model.walls is not None:
         a, b = wall_positions(model.walls, state.time, state.servo)

@@ -2,8 +2,8 @@
 
 XLA's CPU backend compiles the pair law of :func:`jaxdraw.engine.interactions.pair_contact_law` and the
 sums onto the disks into some eighty loops and scatters, each a pass over the pair list with its own
-gathers; the hand-written loop makes one pass for the law and one for the sums, split over XLA's
-intra-op threads (benchmarks/README.md has the measurements). It is the same law, entry by entry: the
+gathers; the hand-written loop makes one pass for the law and one for the sums, in two pieces of the list,
+split over XLA's intra-op threads (benchmarks/README.md has the measurements). It is the same law, entry by entry: the
 history it stores and the forces it sums agree with the jax.numpy law to rounding
 (``tests/test_native_pairs.py``), and every disk's forces are summed in the list's order whatever the
 number of threads, so a run does not depend on how the work was split.
@@ -46,10 +46,12 @@ from jaxdraw.engine.state import ContactList
 
 __all__ = ["NativeBuildError", "available", "build_library", "law_in_use", "pair_forces", "uses_native"]
 
-SOURCE = Path(__file__).parent / "native" / "pair_law.cc"
+# The library's sources: the pair law (here) and the pair search (native_lists).
+SOURCES = tuple(Path(__file__).parent / "native" / name for name in ("pair_law.cc", "pair_search.cc"))
 # -march=native: the library is built on the machine that runs it, into a per-user folder.
 _FLAGS = ("-O3", "-march=native", "-fno-math-errno", "-fno-trapping-math", "-std=c++17", "-shared", "-fPIC", "-w")
 _TARGETS = {np.dtype(np.float32): "jaxdraw_pair_law_f32", np.dtype(np.float64): "jaxdraw_pair_law_f64"}
+SEARCH_TARGETS = {np.dtype(np.float32): "jaxdraw_pair_search_f32", np.dtype(np.float64): "jaxdraw_pair_search_f64"}
 # The most threads one call splits its work over (XLA's pool may lend fewer).
 MAX_THREADS = 16
 
@@ -70,7 +72,7 @@ def _compiler() -> Optional[str]:
 
 
 def build_library(folder: Optional[Path] = None) -> Path:
-    """Compile ``native/pair_law.cc`` into ``folder`` unless a library of the same source, jaxlib and
+    """Compile ``native/pair_law.cc`` and ``native/pair_search.cc`` into ``folder`` unless a library of the same source, jaxlib and
     compiler is there already; returns its path. Raises :class:`NativeBuildError`."""
     import jaxlib
 
@@ -83,7 +85,7 @@ def build_library(folder: Optional[Path] = None) -> Path:
     except (OSError, subprocess.SubprocessError) as err:
         raise NativeBuildError(f"{compiler} --version failed: {err}") from err
     key = hashlib.sha256()
-    for part in (SOURCE.read_bytes(), jaxlib.__version__.encode(), version.encode(), " ".join(_FLAGS).encode(),
+    for part in (*(source.read_bytes() for source in SOURCES), jaxlib.__version__.encode(), version.encode(), " ".join(_FLAGS).encode(),
                  os.uname().machine.encode(), _cpu_model().encode()):
         key.update(part)
         key.update(b"\0")
@@ -96,14 +98,14 @@ def build_library(folder: Optional[Path] = None) -> Path:
     # (a pool's workers, pytest's) never load a half-written file.
     fd, tmp = tempfile.mkstemp(prefix=".pair_law-", suffix=".so", dir=folder)
     os.close(fd)
-    cmd = [compiler, *_FLAGS, f"-I{include}", str(SOURCE), "-o", tmp]
+    cmd = [compiler, *_FLAGS, f"-I{include}", *map(str, SOURCES), "-o", tmp]
     try:
         done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
         if done.returncode != 0:
             raise NativeBuildError(f"{' '.join(cmd)} failed:\n{done.stderr[-2000:]}")
         os.replace(tmp, lib)
     except (OSError, subprocess.SubprocessError) as err:
-        raise NativeBuildError(f"building {SOURCE.name} failed: {err}") from err
+        raise NativeBuildError(f"building {' and '.join(s.name for s in SOURCES)} failed: {err}") from err
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
@@ -128,8 +130,9 @@ def _load() -> Optional[str]:
         return str(err)
     except OSError as err:
         return f"loading the pair law's library failed: {err}"
-    for symbol, target in (("JaxdrawPairLawF32", _TARGETS[np.dtype(np.float32)]),
-                           ("JaxdrawPairLawF64", _TARGETS[np.dtype(np.float64)])):
+    f32, f64 = np.dtype(np.float32), np.dtype(np.float64)
+    for symbol, target in (("JaxdrawPairLawF32", _TARGETS[f32]), ("JaxdrawPairLawF64", _TARGETS[f64]),
+                           ("JaxdrawPairSearchF32", SEARCH_TARGETS[f32]), ("JaxdrawPairSearchF64", SEARCH_TARGETS[f64])):
         jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(lib, symbol)), platform="cpu")
     return None
 
@@ -189,11 +192,12 @@ def _law(model, with_mpr2, reference, table, position, velocity, omega, radius, 
     stacked = jnp.stack([table.kn, table.ks, table.friction, table.rolling_resistance, table.normal_damping,
                          table.shear_damping]).astype(dtype)
     uniform = model.uniform_material
+    # Scratch (pair_law.cc's file comment): the second piece's sums [N, 3] and the law's rows [P, 4].
     out = (jax.ShapeDtypeStruct((n, 2), dtype), jax.ShapeDtypeStruct((n,), dtype),
            jax.ShapeDtypeStruct((p,), dtype), jax.ShapeDtypeStruct((p,), dtype),
-           jax.ShapeDtypeStruct((p, 4), dtype))
+           jax.ShapeDtypeStruct((n, 3), dtype), jax.ShapeDtypeStruct((p, 4), dtype))
     call = jax.ffi.ffi_call(_TARGETS[dtype], out, vmap_method="sequential")
-    force, torque, new_shear, new_rolling, _ = call(
+    force, torque, new_shear, new_rolling, _, _ = call(
         position, velocity, omega, radius, mass.astype(dtype), mpr2, material.astype(jnp.int32), stacked,
         i.astype(jnp.int32), j.astype(jnp.int32), shear, rolling,
         dt=float(model.dt), n_materials=np.int64(model.n_materials),

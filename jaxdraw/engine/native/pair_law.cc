@@ -6,9 +6,12 @@
 // Two passes, each split over XLA's intra-op thread pool:
 //   1. the law of every list entry (chunks of the list): the new shear force and rolling moment, and the
 //      entry's force and moments, into a scratch row [fx, fy, torque on i, torque on j];
-//   2. the sums onto the disks (ranges of disks): each range walks the whole list in its order and adds
-//      the entries whose i or j falls in it. Every disk's sum thus runs in list order whatever the number
-//      of threads, so results do not depend on how the work was split.
+//   2. the sums onto the disks, in two pieces: the list is cut at the middle of its filled entries (its
+//      empty entries follow them, so the cut does not move when the list's capacity does), and each piece
+//      adds its rows onto the disks in list order, into sums of its own; the two pieces' sums are then
+//      added, disk by disk. Every disk's force is thus (its first piece's sum) + (its second piece's),
+//      each in list order, however many threads there are, so results do not depend on how the work
+//      was split.
 // A thread that finds its chunk taken moves on; the calling thread takes whatever nobody has started, so
 // the call finishes even where the pool lends no thread.
 #include <algorithm>
@@ -57,7 +60,7 @@ void parallel_for(ffi::ThreadPool& pool, int64_t helpers, int64_t count, Body bo
 
 template <typename T>
 struct Law {
-  int64_t n, p, m, uniform_index;
+  int64_t n, m, uniform_index;
   bool rolling, normal_dashpot, shear_dashpot, mass_per_r2_given;
   T dt, mass_per_r2;
   // No output overlaps an input (XLA gives every result its own buffer): __restrict__ lets the
@@ -66,7 +69,8 @@ struct Law {
       *__restrict__ table;
   const int32_t *__restrict__ mat, *__restrict__ ci, *__restrict__ cj;
   const T *__restrict__ shear, *__restrict__ roll;
-  T *__restrict__ shear_out, *__restrict__ roll_out, *__restrict__ row;
+  T *__restrict__ shear_out, *__restrict__ roll_out;
+  int64_t p;  // entries in the list
 
   // The two components of row k of an [N, 2] array. In float32 as one 64-bit load, which the
   // compiler turns into one gather of 64-bit elements for both: half the elements of two gathers.
@@ -86,10 +90,11 @@ struct Law {
   static T clip(T a, T lo, T hi) { return std::min(std::max(a, lo), hi); }
   static T safe_sqrt(T a) { return a > 0 ? std::sqrt(a > 0 ? a : T(1)) : T(0); }
 
-  // The law of entries [a, b). Written without branches (every value computed, then kept or zeroed
+  // The law of entries [a, b), their rows [fx, fy, torque on i, torque on j] into out[4 (k - a) ...].
+  // Written without branches (every value computed, then kept or zeroed
   // where the entry is not touching), so that the compiler can run several entries per instruction.
   template <bool Uniform, bool Rolling, bool NormalDashpot, bool ShearDashpot, bool MassPerR2>
-  void entries(int64_t a, int64_t b) const {
+  void entries(int64_t a, int64_t b, T* __restrict__ out) const {
     const int32_t n32 = int32_t(n), stride = int32_t(m * m), m32 = int32_t(m);
     // One material: its properties are the same for every entry, so they are read once.
     const int32_t q0 = Uniform ? int32_t(uniform_index) : 0;
@@ -156,23 +161,23 @@ struct Law {
       }
       shear_out[k] = new_shear;
       roll_out[k] = new_roll;
-      T* out = row + 4 * k;
-      out[0] = -fn * nx - fs * ny;
-      out[1] = -fn * ny + fs * nx;
-      out[2] = ti;
-      out[3] = tj;
+      T* o = out + 4 * (k - a);
+      o[0] = -fn * nx - fs * ny;
+      o[1] = -fn * ny + fs * nx;
+      o[2] = ti;
+      o[3] = tj;
     }
   }
 
   // entries() with the scene's switches as compile-time constants (each combination its own loop).
-  void run(int64_t a, int64_t b) const {
+  void run(int64_t a, int64_t b, T* out) const {
     // The mass rule matters only where there is a dashpot.
     const bool mpr2 = mass_per_r2_given && (normal_dashpot || shear_dashpot);
     const int which = (uniform_index >= 0 ? 16 : 0) | (rolling ? 8 : 0) | (normal_dashpot ? 4 : 0) |
                       (shear_dashpot ? 2 : 0) | (mpr2 ? 1 : 0);
     switch (which) {
 #define JAXDRAW_CASE(c) \
-  case c: entries<(c & 16) != 0, (c & 8) != 0, (c & 4) != 0, (c & 2) != 0, (c & 1) != 0>(a, b); break;
+  case c: entries<(c & 16) != 0, (c & 8) != 0, (c & 4) != 0, (c & 2) != 0, (c & 1) != 0>(a, b, out); break;
 #define JAXDRAW_CASES(u) \
   JAXDRAW_CASE(u + 0) JAXDRAW_CASE(u + 2) JAXDRAW_CASE(u + 3) JAXDRAW_CASE(u + 4) JAXDRAW_CASE(u + 5) \
   JAXDRAW_CASE(u + 6) JAXDRAW_CASE(u + 7) JAXDRAW_CASE(u + 8) JAXDRAW_CASE(u + 10) JAXDRAW_CASE(u + 11) \
@@ -184,6 +189,57 @@ struct Law {
   }
 };
 
+// The law and the sums onto the disks (file comment). force [N, 2] and torque [N] receive the result;
+// rows [P, 4] receives the law of every entry, split over all the threads; partial [N, 3] holds the
+// second piece's sums.
+// for_each(count, body) runs body(k) for k in [0, count), on up to `threads` threads.
+template <typename T, typename ForEach>
+void law_and_sums(const Law<T>& law, int64_t threads, T* __restrict__ force, T* __restrict__ torque,
+                  T* __restrict__ partial, T* __restrict__ rows, ForEach for_each) {
+  const int64_t n = law.n, p = law.p;
+  const int32_t* __restrict__ I = law.ci;
+  const int32_t* __restrict__ J = law.cj;
+  // The filled entries are the first lo (the empty ones, j = N, follow them). Should a list not be
+  // shaped so, the sums are as right; only the cut would then move with the capacity.
+  int64_t lo = 0, hi = p;
+  while (lo < hi) {
+    const int64_t mid = lo + (hi - lo) / 2;
+    if (J[mid] < n) lo = mid + 1; else hi = mid;
+  }
+  const int64_t cut = lo / 2;
+  const int64_t chunks = threads == 1 ? 1 : 4 * threads;
+  for_each(chunks, [&law, p, chunks, rows](int64_t c) {
+    const int64_t a = p * c / chunks, b = p * (c + 1) / chunks;
+    law.run(a, b, rows + 4 * a);
+  });
+  // Piece 0 ([0, cut)) sums into force and torque, piece 1 ([cut, P)) into partial.
+  for_each(2, [&, cut](int64_t piece) {
+    const int64_t a = piece == 0 ? 0 : cut, b = piece == 0 ? cut : p;
+    T* __restrict__ fx = piece == 0 ? force : partial;
+    T* __restrict__ tq = piece == 0 ? torque : partial + 2 * n;
+    std::fill(fx, fx + 2 * n, T(0));
+    std::fill(tq, tq + n, T(0));
+    for (int64_t k = a; k < b; ++k) {
+      const int64_t i = I[k], j = J[k];
+      if (j >= n || i >= n) continue;  // an empty entry
+      const T* q = rows + 4 * k;
+      fx[2 * i] += q[0];
+      fx[2 * i + 1] += q[1];
+      tq[i] += q[2];
+      fx[2 * j] -= q[0];
+      fx[2 * j + 1] -= q[1];
+      tq[j] += q[3];
+    }
+  });
+  // force += piece 1's sums, disk by disk.
+  const int64_t parts = std::min<int64_t>(threads, 2);
+  for_each(parts, [=](int64_t c) {
+    const int64_t a = n * c / parts, b = n * (c + 1) / parts;
+    for (int64_t d = 2 * a; d < 2 * b; ++d) force[d] += partial[d];
+    for (int64_t d = a; d < b; ++d) torque[d] += partial[2 * n + d];
+  });
+}
+
 template <ffi::DataType D>
 ffi::Error PairLaw(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Buffer<D> vel, ffi::Buffer<D> omega,
                    ffi::Buffer<D> radius, ffi::Buffer<D> mass, ffi::Buffer<D> mass_per_r2,
@@ -192,50 +248,22 @@ ffi::Error PairLaw(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Buffer<D> vel,
                    int64_t n_materials, int64_t uniform_index, bool rolling, bool normal_dashpot, bool shear_dashpot,
                    bool mass_per_r2_given, int64_t max_threads, ffi::ResultBuffer<D> force,
                    ffi::ResultBuffer<D> torque, ffi::ResultBuffer<D> shear_out, ffi::ResultBuffer<D> roll_out,
-                   ffi::ResultBuffer<D> rows) {
+                   ffi::ResultBuffer<D> partial, ffi::ResultBuffer<D> rows) {
   using T = ffi::NativeType<D>;
   const int64_t n = radius.element_count(), p = ci.element_count();
   if (n == 0) return ffi::Error::Success();
-  Law<T> law{n, p, n_materials, uniform_index, rolling, normal_dashpot, shear_dashpot, mass_per_r2_given,
+  Law<T> law{n, n_materials, uniform_index, rolling, normal_dashpot, shear_dashpot, mass_per_r2_given,
              T(dt), mass_per_r2.typed_data()[0], pos.typed_data(), vel.typed_data(), omega.typed_data(),
              radius.typed_data(), mass.typed_data(), table.typed_data(), material.typed_data(),
              ci.typed_data(), cj.typed_data(), shear.typed_data(), roll.typed_data(),
-             shear_out->typed_data(), roll_out->typed_data(), rows->typed_data()};
+             shear_out->typed_data(), roll_out->typed_data(), p};
   int64_t threads = std::max<int64_t>(1, std::min<int64_t>(pool.num_threads(), max_threads));
   // Below a few thousand entries a second thread costs more than it saves.
   if (p < 4096) threads = 1;
-  const int64_t helpers = threads - 1;
-
-  const int64_t chunks = threads == 1 ? 1 : 4 * threads;
-  parallel_for(pool, helpers, chunks, [&law, p, chunks](int64_t c) {
-    const int64_t a = p * c / chunks, b = p * (c + 1) / chunks;
-    law.run(a, b);
-  });
-
-  T* f = force->typed_data();
-  T* t = torque->typed_data();
-  const int32_t* I = law.ci;
-  const int32_t* J = law.cj;
-  const T* row = law.row;
-  parallel_for(pool, helpers, threads, [=](int64_t c) {
-    const int64_t lo = n * c / threads, hi = n * (c + 1) / threads;
-    std::fill(f + 2 * lo, f + 2 * hi, T(0));
-    std::fill(t + lo, t + hi, T(0));
-    for (int64_t k = 0; k < p; ++k) {
-      const int64_t i = I[k], j = J[k];
-      const T* e = row + 4 * k;
-      if (i >= lo && i < hi) {
-        f[2 * i] += e[0];
-        f[2 * i + 1] += e[1];
-        t[i] += e[2];
-      }
-      if (j >= lo && j < hi) {
-        f[2 * j] -= e[0];
-        f[2 * j + 1] -= e[1];
-        t[j] += e[3];
-      }
-    }
-  });
+  law_and_sums(law, threads, force->typed_data(), torque->typed_data(), partial->typed_data(), rows->typed_data(),
+               [&pool, threads](int64_t count, auto body) {
+                 parallel_for(pool, threads - 1, count, body);
+               });
   return ffi::Error::Success();
 }
 
@@ -267,7 +295,8 @@ constexpr auto Binding() {
       .template Ret<ffi::Buffer<D>>()   // torque [N]
       .template Ret<ffi::Buffer<D>>()   // new shear force [P]
       .template Ret<ffi::Buffer<D>>()   // new rolling moment [P]
-      .template Ret<ffi::Buffer<D>>();  // scratch [P, 4]
+      .template Ret<ffi::Buffer<D>>()   // scratch [N, 3]: the second piece's sums
+      .template Ret<ffi::Buffer<D>>();  // scratch [P, 4]: the law's rows
 }
 
 }  // namespace
