@@ -6,9 +6,13 @@ interleaved round by round, wall and CPU time per step of:
 * ``pairs``: the pair forces alone (contact inputs, the law, the sums onto the disks), evaluated
   ``--inner`` times in one compiled loop that carries the positions, so nothing is hoisted out of it;
 * ``step``: the step without a rebuild (the lists as they are);
+* ``rebuild``: a rebuild of the lists at the settled state, ``--inner`` in a row, each from the last
+  one's lists (the disk pairs' search and history carry, which the compiled law's setting also
+  compiles, jaxdraw.engine.native_lists, and the walls', which stay jax.numpy);
 * ``run``: the run's own loop (``advance_steps``), rebuilds included;
 
-for the jax.numpy law, the loop on all the threads XLA lends it, and the loop on one thread. It checks
+for the jax.numpy law and search, the loops on all the threads XLA lends them, and the law's loop on
+one thread. It checks
 first that the two laws give the same forces to rounding, and prints how far 200 steps of each drift
 apart (the chaos of a collapsing pile, not an error).
 
@@ -44,6 +48,7 @@ def main(argv=None) -> int:
     import profile_step as ps
     from jaxdraw.engine import native_pairs
     from jaxdraw.engine.interactions import particle_interactions
+    from jaxdraw.engine.lists import rebuild_lists
     from jaxdraw.engine.rollout import advance_steps
     from jaxdraw.engine.step import contact_inputs, make_step
 
@@ -70,6 +75,9 @@ def main(argv=None) -> int:
         step = make_step(m, rebuild=False)
         return lambda p, s: jax.lax.fori_loop(0, inner, lambda _, x: step(p, x), s)
 
+    def rebuilds(m):
+        return lambda p, s: jax.lax.fori_loop(0, inner, lambda _, x: rebuild_lists(m, x), s)
+
     def runs(m):
         return lambda p, s: advance_steps(m, p, s, inner)
 
@@ -78,7 +86,7 @@ def main(argv=None) -> int:
     fns = {}
     for law, (m, threads) in laws.items():
         native_pairs.MAX_THREADS = threads or 16  # read when the call is traced, below
-        for part, make in (("pairs", pairs), ("step", steps), ("run", runs)):
+        for part, make in (("pairs", pairs), ("step", steps), ("rebuild", rebuilds), ("run", runs)):
             f = jax.jit(make(m))
             jax.block_until_ready(f(params, state))  # traced and compiled now
             fns[f"{part} / {law}"] = f
