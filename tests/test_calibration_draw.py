@@ -289,8 +289,9 @@ def identified(twin_folder):
     truth, where the Xeon these tests were made on separated them; 2026-12-25, with the compiled pair
     sums reordered and the pair search compiled, 11.1 at the start, 15.2 at the first step and 7.0 at
     the truth (the fit went down, to 800), and once the search's distance test rounded as jax.numpy's
-    does, 8.5, 7.1 and 7.2 (the fit came to within half a decade, its stated uncertainty a factor 78). Run first, so that the fit after it knows how
-    far it need go (twin_run); its members at the start are the fit's."""
+    does, 8.5, 7.1 and 7.2 (the fit came to within half a decade, its stated uncertainty a factor 78).
+    Run first, so that the fit after it knows how far it need go (twin_run); its members at the start
+    are the fit's."""
     out, _, s = twin_folder
     fit, _ = draw_calibration.calibrate(s, [NAME], f"twin:{NAME}={TRUTH:g}", out, method="sweep", points=3,
                                         bounds={NAME: (START, TRUTH)}, workers=1)

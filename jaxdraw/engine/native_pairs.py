@@ -2,11 +2,11 @@
 
 XLA's CPU backend compiles the pair law of :func:`jaxdraw.engine.interactions.pair_contact_law` and the
 sums onto the disks into some eighty loops and scatters, each a pass over the pair list with its own
-gathers; the hand-written loop makes one pass for the law and one for the sums, in two pieces of the list,
-split over XLA's intra-op threads (benchmarks/README.md has the measurements). It is the same law, entry by entry: the
-history it stores and the forces it sums agree with the jax.numpy law to rounding
-(``tests/test_native_pairs.py``), and every disk's forces are summed in the list's order whatever the
-number of threads, so a run does not depend on how the work was split.
+gathers; the hand-written loop makes one pass for the law and one for the sums, in two pieces of the
+list, split over XLA's intra-op threads (benchmarks/README.md has the measurements). It is the same law,
+entry by entry: the history it stores and the forces it sums agree with the jax.numpy law to rounding
+(``tests/test_native_pairs.py``), and every disk's forces are summed in the same order (each piece in
+the list's order) whatever the number of threads, so a run does not depend on how the work was split.
 
 Derivatives: the loop is the primal; its tangents (forward mode, and reverse mode by transposing them)
 are those of the jax.numpy law at the same point (:func:`jax.custom_jvp`), so gradients through a step
@@ -72,8 +72,8 @@ def _compiler() -> Optional[str]:
 
 
 def build_library(folder: Optional[Path] = None) -> Path:
-    """Compile ``native/pair_law.cc`` and ``native/pair_search.cc`` into ``folder`` unless a library of the same source, jaxlib and
-    compiler is there already; returns its path. Raises :class:`NativeBuildError`."""
+    """Compile ``native/pair_law.cc`` and ``native/pair_search.cc`` into ``folder`` unless a library of the
+    same sources, jaxlib and compiler is there already; returns its path. Raises :class:`NativeBuildError`."""
     import jaxlib
 
     compiler = _compiler()
@@ -85,8 +85,8 @@ def build_library(folder: Optional[Path] = None) -> Path:
     except (OSError, subprocess.SubprocessError) as err:
         raise NativeBuildError(f"{compiler} --version failed: {err}") from err
     key = hashlib.sha256()
-    for part in (*(source.read_bytes() for source in SOURCES), jaxlib.__version__.encode(), version.encode(), " ".join(_FLAGS).encode(),
-                 os.uname().machine.encode(), _cpu_model().encode()):
+    for part in (*(source.read_bytes() for source in SOURCES), jaxlib.__version__.encode(), version.encode(),
+                 " ".join(_FLAGS).encode(), os.uname().machine.encode(), _cpu_model().encode()):
         key.update(part)
         key.update(b"\0")
     folder = Path(folder) if folder is not None else library_folder()
@@ -132,7 +132,8 @@ def _load() -> Optional[str]:
         return f"loading the pair law's library failed: {err}"
     f32, f64 = np.dtype(np.float32), np.dtype(np.float64)
     for symbol, target in (("JaxdrawPairLawF32", _TARGETS[f32]), ("JaxdrawPairLawF64", _TARGETS[f64]),
-                           ("JaxdrawPairSearchF32", SEARCH_TARGETS[f32]), ("JaxdrawPairSearchF64", SEARCH_TARGETS[f64])):
+                           ("JaxdrawPairSearchF32", SEARCH_TARGETS[f32]),
+                           ("JaxdrawPairSearchF64", SEARCH_TARGETS[f64])):
         jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(lib, symbol)), platform="cpu")
     return None
 
