@@ -121,10 +121,10 @@ def temp_bytes(sim, n_steps, checkpoint_every):
 
 
 def test_checkpointing_slows_memory_growth(glancing):
-    """Reverse-mode memory: 16x more steps cost ~16x without checkpoints and
-    far less with segments of sqrt(steps)."""
+    """Reverse-mode memory: 16x more steps cost ~16x without checkpoints; with
+    segments of sqrt(steps) (32 states stored, one segment of 32 recomputed)
+    1,024 steps cost about what 64 plain steps do."""
     sim, _, _ = glancing
-    plain = temp_bytes(sim, 1024, None) / temp_bytes(sim, 64, None)
-    ck = temp_bytes(sim, 1024, 32) / temp_bytes(sim, 64, 8)
-    assert plain > 8
-    assert ck < plain / 2
+    short, long = temp_bytes(sim, 64, None), temp_bytes(sim, 1024, None)
+    assert long / short > 8
+    assert temp_bytes(sim, 1024, 32) / short < long / short / 4

@@ -151,6 +151,32 @@ def test_the_result_does_not_depend_on_the_list_s_spare_room(precision):
     np.testing.assert_array_equal(np.asarray(new2.shear)[p:], 0.0)
 
 
+def test_a_list_with_empty_entries_among_its_filled_ones_gives_the_jax_numpy_law(precision):
+    """The loop skips the empty entries after the last filled one; a list shaped otherwise (empty
+    entries in the middle, a stale history on empty entries) gives the jax.numpy law's forces to
+    rounding, and zero history on every empty entry."""
+    model, params, state = _developed(precision, "two materials, rolling, both dashpots")
+    c, n = state.contacts, model.n
+    filled = int(np.sum(np.asarray(c.j) < n))
+    # every 7th entry emptied in place, then the filled entries once more after the empty ones
+    hole = (jnp.arange(c.i.shape[0]) % 7 == 3) & (c.j < n)
+    i = jnp.concatenate([jnp.where(hole, n, c.i), c.i[:filled][np.asarray(hole)[:filled]]])
+    j = jnp.concatenate([jnp.where(hole, n, c.j), c.j[:filled][np.asarray(hole)[:filled]]])
+    stale = lambda a, b: jnp.concatenate([jnp.where(hole, 0.5, a), b[:filled][np.asarray(hole)[:filled]]])  # noqa: E731
+    odd = state.replace(contacts=ContactList(i, j, stale(c.shear, c.shear), stale(c.rolling, c.rolling)))
+    assert int(np.asarray(hole).sum()) > 500 and int(np.asarray(j)[-1]) < n
+    got = jax.jit(lambda s: _pair_forces(model.replace(pair_law="native"), params, s))(odd)
+    ref = jax.jit(lambda s: _pair_forces(model, params, s))(odd)
+    whole = jax.jit(lambda s: _pair_forces(model, params, s))(state)
+    eps = float(jnp.finfo(state.position.dtype).eps)
+    for a, b in ((got[0], ref[0]), (got[1], ref[1]), (got[0], whole[0])):
+        scale = float(np.abs(np.asarray(b)).max())
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=64 * eps * scale)
+    empty = np.asarray(j) >= n
+    for new in (got[2].shear, got[2].rolling, ref[2].shear):
+        assert np.all(np.asarray(new)[empty] == 0)
+
+
 def test_steps_with_the_loop_stay_within_rounding_of_the_jax_numpy_law(precision):
     """200 steps of the heap (settling, not a flow): positions within a rounding-sized drift."""
     model, params, state = _developed(precision, "two materials, rolling, both dashpots")

@@ -197,7 +197,9 @@ def _law(model, with_mpr2, reference, table, position, velocity, omega, radius, 
     out = (jax.ShapeDtypeStruct((n, 2), dtype), jax.ShapeDtypeStruct((n,), dtype),
            jax.ShapeDtypeStruct((p,), dtype), jax.ShapeDtypeStruct((p,), dtype),
            jax.ShapeDtypeStruct((n, 3), dtype), jax.ShapeDtypeStruct((p, 4), dtype))
-    call = jax.ffi.ffi_call(_TARGETS[dtype], out, vmap_method="sequential")
+    # The new histories are written over the old (shear, rolling: arguments 10, 11), entry by entry, so
+    # that a loop carrying them needs no copy of them per step.
+    call = jax.ffi.ffi_call(_TARGETS[dtype], out, vmap_method="sequential", input_output_aliases={10: 2, 11: 3})
     force, torque, new_shear, new_rolling, _, _ = call(
         position, velocity, omega, radius, mass.astype(dtype), mpr2, material.astype(jnp.int32), stacked,
         i.astype(jnp.int32), j.astype(jnp.int32), shear, rolling,

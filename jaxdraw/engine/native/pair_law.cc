@@ -4,8 +4,9 @@
 // forces summed onto the disks as interactions.pair_forces_on_disks does.
 //
 // Two passes, each split over XLA's intra-op thread pool:
-//   1. the law of every list entry (chunks of the list): the new shear force and rolling moment, and the
-//      entry's force and moments, into a scratch row [fx, fy, torque on i, torque on j];
+//   1. the law of every list entry up to the last filled one (chunks of the list, whole vectors of 16
+//      entries): the new shear force and rolling moment, and the entry's force and moments, into a
+//      scratch row [fx, fy, torque on i, torque on j]; the empty entries after them get zero histories;
 //   2. the sums onto the disks, in two pieces: the list is cut at the middle of its filled entries (its
 //      empty entries follow them, so the cut does not move when the list's capacity does), and each piece
 //      adds its rows onto the disks in list order, into sums of its own; the two pieces' sums are then
@@ -63,13 +64,14 @@ struct Law {
   int64_t n, m, uniform_index;
   bool rolling, normal_dashpot, shear_dashpot, mass_per_r2_given;
   T dt, mass_per_r2;
-  // No output overlaps an input (XLA gives every result its own buffer): __restrict__ lets the
-  // compiler keep loop invariants in registers.
+  // No other output overlaps an input: __restrict__ lets the compiler keep loop invariants in registers.
   const T *__restrict__ x, *__restrict__ v, *__restrict__ w, *__restrict__ r, *__restrict__ mass,
       *__restrict__ table;
   const int32_t *__restrict__ mat, *__restrict__ ci, *__restrict__ cj;
-  const T *__restrict__ shear, *__restrict__ roll;
-  T *__restrict__ shear_out, *__restrict__ roll_out;
+  // The histories may be written in place (shear_out == shear, roll_out == roll: native_pairs aliases
+  // them): entry k's new value is written after its old one is read, and no other entry's is touched.
+  const T *shear, *roll;
+  T *shear_out, *roll_out;
   int64_t p;  // entries in the list
 
   // The two components of row k of an [N, 2] array. In float32 as one 64-bit load, which the
@@ -190,8 +192,8 @@ struct Law {
 };
 
 // The law and the sums onto the disks (file comment). force [N, 2] and torque [N] receive the result;
-// rows [P, 4] receives the law of every entry, split over all the threads; partial [N, 3] holds the
-// second piece's sums.
+// rows [P, 4] receives the law of every entry up to the last filled one (and up to 15 empty ones after
+// it), split over all the threads; partial [N, 3] holds the second piece's sums.
 // for_each(count, body) runs body(k) for k in [0, count), on up to `threads` threads.
 template <typename T, typename ForEach>
 void law_and_sums(const Law<T>& law, int64_t threads, T* __restrict__ force, T* __restrict__ torque,
@@ -207,14 +209,27 @@ void law_and_sums(const Law<T>& law, int64_t threads, T* __restrict__ force, T* 
     if (J[mid] < n) lo = mid + 1; else hi = mid;
   }
   const int64_t cut = lo / 2;
-  const int64_t chunks = threads == 1 ? 1 : 4 * threads;
-  for_each(chunks, [&law, p, chunks, rows](int64_t c) {
-    const int64_t a = p * c / chunks, b = p * (c + 1) / chunks;
+  // Every entry from `used` on is empty: its law gives no force, and zero shear and rolling history
+  // (what entries() gives an empty entry), so it is not run there. Found from the end, so that it
+  // holds for any list.
+  int64_t used = p;
+  while (used > 0 && J[used - 1] >= n) --used;
+  // The law runs on whole vectors of 16 entries, each chunk of the list a whole number of them (but
+  // the last, where the list ends). g++ compiles a loop too short for its vectorised body as other
+  // code, whose fused multiply-adds may round otherwise: measured, on a list of 240 entries, 13 of
+  // them filled, the law of those 13 alone changed 5 of the 588 numbers it returns by a rounding.
+  used = std::min(p, (used + 15) / 16 * 16);
+  const int64_t chunks = threads == 1 || used < 4096 ? 1 : 4 * threads;
+  for_each(chunks, [&law, used, chunks, rows](int64_t c) {
+    const int64_t a = used * c / chunks / 16 * 16;
+    const int64_t b = c + 1 == chunks ? used : used * (c + 1) / chunks / 16 * 16;
     law.run(a, b, rows + 4 * a);
   });
-  // Piece 0 ([0, cut)) sums into force and torque, piece 1 ([cut, P)) into partial.
-  for_each(2, [&, cut](int64_t piece) {
-    const int64_t a = piece == 0 ? 0 : cut, b = piece == 0 ? cut : p;
+  std::fill(law.shear_out + used, law.shear_out + p, T(0));
+  std::fill(law.roll_out + used, law.roll_out + p, T(0));
+  // Piece 0 ([0, cut)) sums into force and torque, piece 1 ([cut, used)) into partial.
+  for_each(2, [&, cut, used](int64_t piece) {
+    const int64_t a = piece == 0 ? 0 : cut, b = piece == 0 ? cut : used;
     T* __restrict__ fx = piece == 0 ? force : partial;
     T* __restrict__ tq = piece == 0 ? torque : partial + 2 * n;
     std::fill(fx, fx + 2 * n, T(0));
@@ -258,7 +273,8 @@ ffi::Error PairLaw(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Buffer<D> vel,
              ci.typed_data(), cj.typed_data(), shear.typed_data(), roll.typed_data(),
              shear_out->typed_data(), roll_out->typed_data(), p};
   int64_t threads = std::max<int64_t>(1, std::min<int64_t>(pool.num_threads(), max_threads));
-  // Below a few thousand entries a second thread costs more than it saves.
+  // Below a few thousand entries a second thread costs more than it saves (law_and_sums also counts
+  // the filled entries alone).
   if (p < 4096) threads = 1;
   law_and_sums(law, threads, force->typed_data(), torque->typed_data(), partial->typed_data(), rows->typed_data(),
                [&pool, threads](int64_t count, auto body) {
