@@ -60,7 +60,7 @@ def _developed(precision, case, **size):
     sim = simulate.build(_heap(precision, **CASES[case], **size))
     model = sim.model.replace(pair_law="xla")
     state = jax.jit(lambda s: simulate.advance_steps(model, sim.params, s, 60))(sim.state)
-    return model, sim.params, rebuild_lists(model, state)
+    return model, sim.params, jax.jit(lambda s: rebuild_lists(model, s))(state)
 
 
 def _pair_forces(model, params, state):
@@ -197,7 +197,9 @@ def _loss(model, params, state, steps=10):
 def test_derivatives_through_the_loop_are_the_jax_numpy_laws(precision):
     model, params, state = _developed(precision, "two materials, rolling, both dashpots")
     eps = dict(float32=2e-4, float64=1e-9)[precision]
-    # forward mode: the derivative along the disks' stiffness
+    # forward mode (float64: the rule is the same code in both precisions, and each compile costs
+    # seconds): the derivative along the disks' stiffness
+    forward = precision == "float64"
     direction = jax.tree_util.tree_map(jnp.zeros_like, params)
     direction = direction.replace(materials=direction.materials.replace(kn=jnp.ones_like(params.materials.kn) * 1e6))
     grads, tangents = {}, {}
@@ -206,7 +208,8 @@ def test_derivatives_through_the_loop_are_the_jax_numpy_laws(precision):
 
         def both(p, v, t, m=m):
             loss = lambda q, u: _loss(m, q, state.replace(velocity=u))  # noqa: E731
-            return jax.grad(loss, argnums=(0, 1))(p, v), jax.jvp(lambda q: loss(q, v), (p,), (t,))[1]
+            tangent = jax.jvp(lambda q: loss(q, v), (p,), (t,))[1] if forward else jnp.zeros(())
+            return jax.grad(loss, argnums=(0, 1))(p, v), tangent
 
         grads[law], tangents[law] = jax.jit(both)(params, state.velocity, direction)
     g_kn = {law: np.asarray(g[0].materials.kn) for law, g in grads.items()}
@@ -214,8 +217,9 @@ def test_derivatives_through_the_loop_are_the_jax_numpy_laws(precision):
     assert np.abs(g_kn["xla"]).max() > 0 and np.abs(g_v["xla"]).max() > 0
     np.testing.assert_allclose(g_kn["native"], g_kn["xla"], rtol=eps * 10, atol=eps * np.abs(g_kn["xla"]).max())
     np.testing.assert_allclose(g_v["native"], g_v["xla"], rtol=0, atol=eps * np.abs(g_v["xla"]).max())
-    assert float(tangents["xla"]) != 0
-    np.testing.assert_allclose(float(tangents["native"]), float(tangents["xla"]), rtol=eps * 10)
+    if forward:
+        assert float(tangents["xla"]) != 0
+        np.testing.assert_allclose(float(tangents["native"]), float(tangents["xla"]), rtol=eps * 10)
 
 
 def test_the_loop_maps_over_a_batch():
