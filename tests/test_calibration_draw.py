@@ -309,10 +309,12 @@ def twin_run(twin_folder, identified):
 
     out, setup, s = twin_folder
     iterations = 3 if identified[0] else 1
+    # one iteration, for the outputs alone: without the response surface's point (two members fewer)
     code = cli.main(["draw", "--scene", "quick", "--setup", str(setup), "--fit", NAME,
                      "--against", f"twin:{NAME}={TRUTH:g}", "--start", f"{NAME}={START:g}",
                      "--bounds", f"{NAME}={BOUNDS[0]:g}:{BOUNDS[1]:g}", "--step", str(STEP),
-                     "--iterations", str(iterations), "--workers", "1", "--out", str(out), "--json"])
+                     "--iterations", str(iterations), "--workers", "1", "--out", str(out), "--json"]
+                    + ([] if iterations == 3 else ["--no-surface"]))
     return code, out, s, iterations
 
 
@@ -361,7 +363,9 @@ def test_twin_outputs_read_back(twin_run):
 
 
 def _kwargs(iterations):
-    return dict(start={NAME: START}, bounds={NAME: BOUNDS}, step=STEP, iterations=iterations, workers=1)
+    """twin_run's fit, as library arguments."""
+    return dict(start={NAME: START}, bounds={NAME: BOUNDS}, step=STEP, iterations=iterations, workers=1,
+                surface=iterations == 3)
 
 
 def test_a_second_call_reruns_nothing_and_a_foreign_folder_is_refused(twin_run, tmp_path):
