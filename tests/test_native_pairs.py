@@ -158,12 +158,16 @@ def test_a_list_with_empty_entries_among_its_filled_ones_gives_the_jax_numpy_law
     model, params, state = _developed(precision, "two materials, rolling, both dashpots")
     c, n = state.contacts, model.n
     filled = int(np.sum(np.asarray(c.j) < n))
-    # every 7th entry emptied in place, then the filled entries once more after the empty ones
+    # every 7th filled entry emptied in place (a stale history left on it) and listed again after the
+    # empty ones
     hole = (jnp.arange(c.i.shape[0]) % 7 == 3) & (c.j < n)
-    i = jnp.concatenate([jnp.where(hole, n, c.i), c.i[:filled][np.asarray(hole)[:filled]]])
-    j = jnp.concatenate([jnp.where(hole, n, c.j), c.j[:filled][np.asarray(hole)[:filled]]])
-    stale = lambda a, b: jnp.concatenate([jnp.where(hole, 0.5, a), b[:filled][np.asarray(hole)[:filled]]])  # noqa: E731
-    odd = state.replace(contacts=ContactList(i, j, stale(c.shear, c.shear), stale(c.rolling, c.rolling)))
+    moved = np.asarray(hole)[:filled]
+
+    def reshaped(a, left):
+        return jnp.concatenate([jnp.where(hole, left, a), a[:filled][moved]])
+
+    i, j = reshaped(c.i, n), reshaped(c.j, n)
+    odd = state.replace(contacts=ContactList(i, j, reshaped(c.shear, 0.5), reshaped(c.rolling, 0.5)))
     assert int(np.asarray(hole).sum()) > 500 and int(np.asarray(j)[-1]) < n
     got = jax.jit(lambda s: _pair_forces(model.replace(pair_law="native"), params, s))(odd)
     ref = jax.jit(lambda s: _pair_forces(model, params, s))(odd)

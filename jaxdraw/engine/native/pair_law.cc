@@ -7,8 +7,8 @@
 //   1. the law of every list entry up to the last filled one (chunks of the list, whole vectors of 16
 //      entries): the new shear force and rolling moment, and the entry's force and moments, into a
 //      scratch row [fx, fy, torque on i, torque on j]; the empty entries after them get zero histories;
-//   2. the sums onto the disks, in two pieces: the list is cut at the middle of its filled entries (its
-//      empty entries follow them, so the cut does not move when the list's capacity does), and each piece
+//   2. the sums onto the disks, in two pieces: the list is cut at the middle of the entries before its
+//      last filled one (so the cut does not move when the list's capacity does), and each piece
 //      adds its rows onto the disks in list order, into sums of its own; the two pieces' sums are then
 //      added, disk by disk. Every disk's force is thus (its first piece's sum) + (its second piece's),
 //      each in list order, however many threads there are, so results do not depend on how the work
@@ -201,24 +201,17 @@ void law_and_sums(const Law<T>& law, int64_t threads, T* __restrict__ force, T* 
   const int64_t n = law.n, p = law.p;
   const int32_t* __restrict__ I = law.ci;
   const int32_t* __restrict__ J = law.cj;
-  // The filled entries are the first lo (the empty ones, j = N, follow them). Should a list not be
-  // shaped so, the sums are as right; only the cut would then move with the capacity.
-  int64_t lo = 0, hi = p;
-  while (lo < hi) {
-    const int64_t mid = lo + (hi - lo) / 2;
-    if (J[mid] < n) lo = mid + 1; else hi = mid;
-  }
-  const int64_t cut = lo / 2;
-  // Every entry from `used` on is empty: its law gives no force, and zero shear and rolling history
-  // (what entries() gives an empty entry), so it is not run there. Found from the end, so that it
-  // holds for any list.
-  int64_t used = p;
-  while (used > 0 && J[used - 1] >= n) --used;
+  // Every entry from `filled` on is empty (found from the end, so that it holds for any list): its law
+  // gives no force, and zero shear and rolling history (what entries() gives an empty entry), so it is
+  // not run there. The sums' cut is the middle of [0, filled), so it does not move with the capacity.
+  int64_t filled = p;
+  while (filled > 0 && J[filled - 1] >= n) --filled;
+  const int64_t cut = filled / 2;
   // The law runs on whole vectors of 16 entries, each chunk of the list a whole number of them (but
   // the last, where the list ends). g++ compiles a loop too short for its vectorised body as other
   // code, whose fused multiply-adds may round otherwise: measured, on a list of 240 entries, 13 of
   // them filled, the law of those 13 alone changed 5 of the 588 numbers it returns by a rounding.
-  used = std::min(p, (used + 15) / 16 * 16);
+  const int64_t used = std::min(p, (filled + 15) / 16 * 16);
   const int64_t chunks = threads == 1 || used < 4096 ? 1 : 4 * threads;
   for_each(chunks, [&law, used, chunks, rows](int64_t c) {
     const int64_t a = used * c / chunks / 16 * 16;
@@ -227,9 +220,9 @@ void law_and_sums(const Law<T>& law, int64_t threads, T* __restrict__ force, T* 
   });
   std::fill(law.shear_out + used, law.shear_out + p, T(0));
   std::fill(law.roll_out + used, law.roll_out + p, T(0));
-  // Piece 0 ([0, cut)) sums into force and torque, piece 1 ([cut, used)) into partial.
-  for_each(2, [&, cut, used](int64_t piece) {
-    const int64_t a = piece == 0 ? 0 : cut, b = piece == 0 ? cut : used;
+  // Piece 0 ([0, cut)) sums into force and torque, piece 1 ([cut, filled)) into partial.
+  for_each(2, [&, cut, filled](int64_t piece) {
+    const int64_t a = piece == 0 ? 0 : cut, b = piece == 0 ? cut : filled;
     T* __restrict__ fx = piece == 0 ? force : partial;
     T* __restrict__ tq = piece == 0 ? torque : partial + 2 * n;
     std::fill(fx, fx + 2 * n, T(0));
