@@ -18,6 +18,12 @@ Usage::
 
     python benchmarks/box2d.py [--steps N] [--precision float32 float64]
                                [--skip-lammps] [--skip-jaxdraw] [--out DIR]
+    python benchmarks/box2d.py --sweep [--rounds R] [--out DIR]
+
+``--rounds R`` runs every code at every size R times, a round after another
+(each round all sizes, the smallest first), so that a slow spell of the
+machine falls on every size alike; the sweep's table gives each code's median
+over the rounds, and its spread.
 
 See ``benchmarks/README.md`` for what is measured and how the scene maps
 between the two codes.
@@ -478,9 +484,43 @@ def run_size(steps: int, width_scale: float, args, out: Path, info: dict) -> lis
     return results
 
 
+def median_over_rounds(results: list[dict]) -> list[dict]:
+    """One result per (size, code, precision): the median particle-steps/s of its rounds (the mean of
+    two), with every round's rate in ``round_rates``; failed runs are left out."""
+    groups: dict = {}
+    for r in results:
+        if "error" not in r:
+            groups.setdefault((r["disks"], r["code"], r["precision"]), []).append(r)
+    merged = []
+    for runs in groups.values():
+        rates = [r["particle_steps_per_second"] for r in runs]
+        merged.append(dict(runs[0], particle_steps_per_second=float(np.median(rates)), round_rates=rates))
+    return merged
+
+
+# The issue's range for a flat cost per particle-step: from the 7,332-disk scene up.
+FLAT_FROM_DISKS = 7000
+
+
+def cost_spread(results: list[dict]) -> dict:
+    """Each code's largest over least cost per particle-step (from :func:`median_over_rounds`) over
+    the sizes of at least FLAT_FROM_DISKS disks: 1 where the cost is flat."""
+    spread = {}
+    for code in sorted({(r["code"], r["precision"]) for r in results}):
+        costs = [1 / r["particle_steps_per_second"] for r in results
+                 if (r["code"], r["precision"]) == code and r["disks"] >= FLAT_FROM_DISKS]
+        if len(costs) > 1:
+            spread[code] = max(costs) / min(costs)
+    return spread
+
+
 def sweep_table(results: list[dict]) -> str:
     """One row per size: each code's particle-steps/s, jaxdraw's ratios to the best LAMMPS, and the
-    cost per particle-step relative to the smallest size's (flat cost: every entry near 1)."""
+    cost per particle-step relative to the smallest size's (flat cost: every entry near 1). With
+    results of several rounds, each code's median over them (:func:`median_over_rounds`) and, in a
+    second table, every round's rate."""
+    rounds = max(r.get("round", 1) for r in results)
+    results = median_over_rounds(results)
     codes = sorted({(r["code"], r["precision"]) for r in results}, key=lambda c: (c[0] != "LAMMPS", c))
     sizes = sorted({r["disks"] for r in results})
     head = "| disks | " + " | ".join(f"{c} {p}".replace("LAMMPS float64", "LAMMPS").replace(
@@ -501,7 +541,21 @@ def sweep_table(results: list[dict]) -> str:
         rows.append(f"| {n} | " + " | ".join(_fmt(rate.get(c), ".3g") for c in codes)
                     + " | " + ", ".join(_fmt(x, ".2f") for x in ratios)
                     + " | " + ", ".join(_fmt(x, ".2f") for x in costs) + " |")
-    return head + "\n".join(rows) + "\n"
+    text = head + "\n".join(rows) + "\n"
+    spread = cost_spread(results)
+    text += ("\nLargest over least cost per particle-step from " + f"{FLAT_FROM_DISKS:,}" + " disks up: "
+             + ", ".join(f"{c} {p}".replace("LAMMPS float64", "LAMMPS").replace("ranks float64", "ranks")
+                         + f" {x:.2f}" for (c, p), x in spread.items()) + ".\n")
+    if rounds > 1:
+        text += (f"\nMedians of {rounds} rounds (each round every code at every size). Every round's "
+                 "particle-steps/s:\n\n| disks | code | " + " | ".join(f"round {k + 1}" for k in range(rounds))
+                 + " | largest / least |\n|---:|---|" + "---:|" * (rounds + 1) + "\n")
+        for r in sorted(results, key=lambda r: (r["disks"], r["code"] != "LAMMPS", r["code"], r["precision"])):
+            name = r["code"] if r["code"].startswith("LAMMPS") else f"{r['code']} {r['precision']}"
+            rates = r["round_rates"]
+            text += (f"| {r['disks']} | {name} | " + " | ".join(f"{x:.3g}" for x in rates)
+                     + f" | {max(rates) / min(rates):.2f} |\n")
+    return text
 
 
 def sweep_plot(results: list[dict], path: Path) -> None:
@@ -510,6 +564,7 @@ def sweep_plot(results: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
 
+    results = median_over_rounds(results)
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     for code, prec in sorted({(r["code"], r["precision"]) for r in results}):
         pts = sorted((r["disks"], r["particle_steps_per_second"]) for r in results
@@ -548,11 +603,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--lmp", default="lmp", help="LAMMPS binary (default: lmp on PATH)")
     p.add_argument("--jaxdraw", default=None, help="jaxdraw command (default: the console script, else jaxdraw.cli:main of this checkout)")
     p.add_argument("--timeout", type=float, default=None, help="seconds allowed to each child run")
+    p.add_argument("--rounds", type=int, default=1,
+                   help="run every code at every size this many times, round after round; the sweep's "
+                        "table gives the medians (default 1)")
     args = p.parse_args(argv)
     if args.steps < 1:
         p.error("--steps must be positive")
     if any(r < 1 for r in args.lammps_ranks):
         p.error("--lammps-ranks must be positive")
+    if args.rounds < 1:
+        p.error("--rounds must be positive")
     scales = list(SWEEP_SCALES) if args.sweep else (args.scales or [1.0])
     if any(k <= 0.05 for k in scales):
         p.error("--scales must be larger than 0.05")
@@ -562,16 +622,23 @@ def main(argv: list[str] | None = None) -> int:
     info = machine_info()
     info["load_average_start"] = os.getloadavg()
     results: list[dict] = []
-    for k in scales:
-        folder = out if len(scales) == 1 else out / f"width-x{k:g}"
-        results += run_size(args.steps, k, args, folder, info)
+    for rnd in range(1, args.rounds + 1):
+        if args.rounds > 1:
+            print(f"round {rnd} of {args.rounds}", flush=True)
+        for k in scales:
+            folder = out if len(scales) == 1 else out / f"width-x{k:g}"
+            if args.rounds > 1:
+                folder = folder / f"round-{rnd}"
+            for r in run_size(args.steps, k, args, folder, info):
+                results.append(dict(r, round=rnd))
     info["load_average_end"] = os.getloadavg()
-    if len(scales) > 1:
+    if len(scales) > 1 or args.rounds > 1:
         table = sweep_table(results)
         load = (f"load average {info['load_average_start'][0]:.1f} at the start, "
                 f"{info['load_average_end'][0]:.1f} at the end")
         (out / "sweep.md").write_text(f"# box2d size sweep\n\n{table}\n{info['date']} · {info['cpu_model']} · "
-                                      f"{info['cores']} cores · {args.steps} steps · {load}\n")
+                                      f"{info['cores']} cores · {args.steps} steps · {args.rounds} round(s) · "
+                                      f"{load}\n")
         (out / "sweep.json").write_text(json.dumps({"machine": info, "steps": args.steps, "results": results},
                                                    indent=2) + "\n")
         sweep_plot(results, out / "sweep.png")
