@@ -232,13 +232,29 @@ def scene_to_toml(scene: dict) -> str:
 # --------------------------------------------------------------------------
 # Running children: wall time and peak RSS of each one.
 # --------------------------------------------------------------------------
+def _resident_mib() -> float | None:
+    """This process's resident set now [MiB] (Linux), else None."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
 def run_child(cmd: list[str], log_path: Path, cwd: Path, env: dict | None = None, timeout: float | None = None) -> dict:
     """Run ``cmd`` with stdout+stderr to ``log_path``; return rc, wall time and peak RSS.
 
     Peak memory is ``ru_maxrss`` of the rusage that ``os.wait4`` returns for this
     child alone (KiB on Linux): the high-water mark of its resident set, taken over
-    the child and any descendants it waited for.
+    the child and any descendants it waited for. Linux counts in it the resident set
+    of this process at the child's start (the memory the child shared until its
+    exec), so a child whose peak is not above that is marked ``peak_rss_is_bound``:
+    its own peak is at most that much (this process grows when it writes the
+    largest scenes' files, and a later round's small children then read its size).
     """
+    own_rss = _resident_mib()
     with open(log_path, "wb") as log:
         t0 = time.perf_counter()
         proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
@@ -262,6 +278,7 @@ def run_child(cmd: list[str], log_path: Path, cwd: Path, env: dict | None = None
         "timed_out": timed_out,
         "process_seconds": wall,
         "peak_rss_mib": ru.ru_maxrss / 1024.0,
+        "peak_rss_is_bound": own_rss is not None and ru.ru_maxrss / 1024.0 <= 1.01 * own_rss,
         "user_cpu_seconds": ru.ru_utime,
         "system_cpu_seconds": ru.ru_stime,
         "log": str(log_path),
@@ -388,6 +405,11 @@ def _fmt(x, spec: str) -> str:
     return "n/a" if x is None else format(x, spec)
 
 
+def _memory(r: dict) -> str:
+    """A run's peak memory [MiB]: "<= M" where only a bound is known (:func:`run_child`)."""
+    return ("<= " if r.get("peak_rss_is_bound") else "") + f"{r['peak_rss_mib']:.0f}"
+
+
 def best_lammps(results: list[dict]) -> dict | None:
     """The fastest LAMMPS run among ``results`` (serial or MPI), the one ratios are taken against."""
     runs = [r for r in results if r["code"].startswith("LAMMPS") and "error" not in r]
@@ -413,7 +435,7 @@ def markdown_table(results: list[dict], info: dict) -> str:
         rows.append(
             f"| {r['code']} | {r['precision']} | {r['particles']} | {r['steps']} "
             f"| {r['stepping_seconds']:.2f} | {_fmt(r.get('compile_seconds'), '.1f')} | {r['process_seconds']:.1f} "
-            f"| {r['particle_steps_per_second']:.3g} | {r['peak_rss_mib']:.0f} | {_fmt(ratio, '.2f')} |"
+            f"| {r['particle_steps_per_second']:.3g} | {_memory(r)} | {_fmt(ratio, '.2f')} |"
         )
     note = (
         f"\n{info['date']} · {info['machine']} · {info['cpu_model']} · {info['cores']} cores · "
@@ -422,7 +444,8 @@ def markdown_table(results: list[dict], info: dict) -> str:
         + "\n\nwall s (stepping): LAMMPS's `Loop time`; jaxdraw's particles*steps/particle_steps_per_second "
         "(compile excluded). process s: the whole child process, start-up and compile included. "
         "Ratio: particle-steps/s over the fastest LAMMPS run's (serial or MPI), in this run. "
-        "Peak memory: the child's maximum resident set (for MPI, of its largest rank: the ranks' sum is about that times the ranks).\n"
+        "Peak memory: the child's maximum resident set (for MPI, of its largest rank: the ranks' sum is about that times the ranks); "
+        "\"<=\" where it is not above this script's own resident set at the child's start, which Linux counts in it.\n"
     )
     return head + "\n".join(rows) + "\n" + note
 
@@ -450,7 +473,7 @@ def run_size(steps: int, width_scale: float, args, out: Path, info: dict) -> lis
                 print(f"LAMMPS failed: {r['error']}\n{_tail(Path(r['log']))}")
             else:
                 print(f"LAMMPS on {ranks} rank(s): {r['stepping_seconds']:.2f} s loop, {r['process_seconds']:.2f} s "
-                      f"process, {r['peak_rss_mib']:.0f} MiB")
+                      f"process, {_memory(r)} MiB")
             if r.get("created_atoms") is not None and r["created_atoms"] != n_lattice:
                 r["error"] = f"LAMMPS created {r['created_atoms']} atoms, the jaxdraw scene has {n_lattice}"
                 print("SCENE MISMATCH:", r["error"])
@@ -470,7 +493,7 @@ def run_size(steps: int, width_scale: float, args, out: Path, info: dict) -> lis
         else:
             print(
                 f"jaxdraw {prec}: {r['stepping_seconds']:.2f} s stepping, {r['process_seconds']:.2f} s process, "
-                f"{r['peak_rss_mib']:.0f} MiB" + (f" (warning: {r['warning']})" if "warning" in r else "")
+                f"{_memory(r)} MiB" + (f" (warning: {r['warning']})" if "warning" in r else "")
             )
     for r in results:
         r.update(width_scale=width_scale, disks=n_lattice)
