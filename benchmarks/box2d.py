@@ -507,6 +507,11 @@ def run_size(steps: int, width_scale: float, args, out: Path, info: dict) -> lis
     return results
 
 
+def _label(code: str, precision: str) -> str:
+    """A code's name in tables and plots: LAMMPS runs in float64 only, so its precision is left out."""
+    return code if code.startswith("LAMMPS") else f"{code} {precision}"
+
+
 def median_over_rounds(results: list[dict]) -> list[dict]:
     """One result per (size, code, precision): the median particle-steps/s of its rounds (the mean of
     two), with every round's rate in ``round_rates``; failed runs are left out."""
@@ -546,8 +551,7 @@ def sweep_table(results: list[dict]) -> str:
     results = median_over_rounds(results)
     codes = sorted({(r["code"], r["precision"]) for r in results}, key=lambda c: (c[0] != "LAMMPS", c))
     sizes = sorted({r["disks"] for r in results})
-    head = "| disks | " + " | ".join(f"{c} {p}".replace("LAMMPS float64", "LAMMPS").replace(
-        "ranks float64", "ranks") for c, p in codes) + " | jaxdraw/best LAMMPS (float32, float64) |"
+    head = "| disks | " + " | ".join(_label(c, p) for c, p in codes) + " | jaxdraw/best LAMMPS (float32, float64) |"
     head += " cost per particle-step / smallest size's (each code, same order) |\n"
     head += "|---:|" + "---:|" * len(codes) + "---|---|\n"
     rates = {n: {(r["code"], r["precision"]): r.get("particle_steps_per_second")
@@ -567,16 +571,14 @@ def sweep_table(results: list[dict]) -> str:
     text = head + "\n".join(rows) + "\n"
     spread = cost_spread(results)
     text += ("\nLargest over least cost per particle-step from " + f"{FLAT_FROM_DISKS:,}" + " disks up: "
-             + ", ".join(f"{c} {p}".replace("LAMMPS float64", "LAMMPS").replace("ranks float64", "ranks")
-                         + f" {x:.2f}" for (c, p), x in spread.items()) + ".\n")
+             + ", ".join(f"{_label(c, p)} {x:.2f}" for (c, p), x in spread.items()) + ".\n")
     if rounds > 1:
         text += (f"\nMedians of {rounds} rounds (each round every code at every size). Every round's "
                  "particle-steps/s:\n\n| disks | code | " + " | ".join(f"round {k + 1}" for k in range(rounds))
                  + " | largest / least |\n|---:|---|" + "---:|" * (rounds + 1) + "\n")
         for r in sorted(results, key=lambda r: (r["disks"], r["code"] != "LAMMPS", r["code"], r["precision"])):
-            name = r["code"] if r["code"].startswith("LAMMPS") else f"{r['code']} {r['precision']}"
             rates = r["round_rates"]
-            text += (f"| {r['disks']} | {name} | " + " | ".join(f"{x:.3g}" for x in rates)
+            text += (f"| {r['disks']} | {_label(r['code'], r['precision'])} | " + " | ".join(f"{x:.3g}" for x in rates)
                      + f" | {max(rates) / min(rates):.2f} |\n")
     return text
 
@@ -593,8 +595,7 @@ def sweep_plot(results: list[dict], path: Path) -> None:
         pts = sorted((r["disks"], r["particle_steps_per_second"]) for r in results
                      if (r["code"], r["precision"]) == (code, prec) and "error" not in r)
         if pts:
-            label = code if code.startswith("LAMMPS") else f"{code} {prec}"
-            ax.plot(*zip(*pts), marker="o", label=label)
+            ax.plot(*zip(*pts), marker="o", label=_label(code, prec))
     ax.set_xscale("log")
     ax.set_xlabel("disks")
     ax.set_ylabel("particle-steps per second")
